@@ -1,0 +1,192 @@
+"""The ``crover`` command line (INTERFACE.md section 2).
+
+Exit statuses: 0 success; 1 internal error (and, for now, a stage not implemented yet);
+2 bad input, with a one-line ``error: ...`` on stderr and nothing written; 3 the run
+finished but the task failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import NoReturn
+
+from . import __version__
+from .errors import NotImplementedYet, ScenarioError
+
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_BAD_INPUT = 2
+EXIT_TASK_FAILED = 3
+
+
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the contract's one-line ``error: ...`` and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        raise _UsageError(f"{self.prog}: {message}")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _nonnegative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _float(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="crover", description="C-ROVER: risk-aware swarm motion planning")
+    parser.add_argument("--version", action="version", version=f"crover {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    run = sub.add_parser("run", help="plan and simulate a scenario")
+    run.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO",
+                     help="bundled scenario name or path to a .toml file (default: scenario1)")
+    run.add_argument("--robots", type=_positive_int, metavar="N")
+    run.add_argument("--seed", type=_nonnegative_int, metavar="S")
+    run.add_argument("--alpha", type=_float, metavar="A")
+    run.add_argument("--kappa", type=_float, metavar="K")
+    run.add_argument("--out", type=Path, metavar="DIR")
+    run.add_argument("--force", action="store_true", help="write into a non-empty --out DIR")
+    run.add_argument("--max-macro-steps", type=_positive_int, metavar="K")
+    run.add_argument("--max-time", type=_positive_float, metavar="T")
+    run.add_argument("--quiet", action="store_true")
+
+    cross = sub.add_parser("crosscheck", help="OptiGMM against Ipopt on the macroscopic MPC")
+    cross.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO")
+    cross.add_argument("--robots", type=_positive_int, metavar="N")
+    cross.add_argument("--states", type=_positive_int, default=3, metavar="K")
+    cross.add_argument("--starts", type=_positive_int, default=8, metavar="M")
+    cross.add_argument("--seed", type=_nonnegative_int, metavar="S")
+    cross.add_argument("--json", action="store_true")
+    cross.add_argument("--dump", type=Path, metavar="DIR")
+
+    sub.add_parser("scenarios", help="list the bundled scenarios")
+
+    repro = sub.add_parser("reproduce", help="regenerate the paper's tables and figures")
+    repro.add_argument("--quick", action="store_true")
+    repro.add_argument("--out", type=Path, default=Path("results"), metavar="DIR")
+
+    sweep = sub.add_parser("sweep", help="a grid of runs on Dask")
+    sweep.add_argument("sweep_file", type=Path, metavar="SWEEP.toml")
+    sweep.add_argument("--scheduler", metavar="ADDRESS")
+    sweep.add_argument("--out", type=Path, metavar="DIR")
+    return parser
+
+
+def _cmd_scenarios(_args) -> int:
+    from .scenario import bundled_scenarios, load_scenario
+
+    for name in bundled_scenarios():
+        scenario = load_scenario(name)
+        print(f"{name:<16} {scenario.n_robots:>5}  {scenario.description}")
+    return EXIT_OK
+
+
+def _check_out_dir(out: Path | None, force: bool) -> None:
+    if out is not None and out.exists():
+        if not out.is_dir():
+            raise _UsageError(f"{out}: --out: exists and is not a directory")
+        if any(out.iterdir()) and not force:
+            raise _UsageError(f"{out}: --out: directory is not empty (use --force to write "
+                              "into it)")
+
+
+def _cmd_run(args) -> int:
+    from .scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, robots=args.robots, seed=args.seed,
+                             alpha=args.alpha, kappa=args.kappa)
+    for warning in scenario.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    _check_out_dir(args.out, args.force)
+    raise NotImplementedYet("the planner is not implemented yet")
+
+
+def _cmd_crosscheck(args) -> int:
+    from .scenario import load_scenario
+
+    load_scenario(args.scenario, robots=args.robots, seed=args.seed)
+    raise NotImplementedYet("crosscheck is not implemented yet")
+
+
+def _cmd_reproduce(_args) -> int:
+    raise NotImplementedYet("reproduce is not implemented yet")
+
+
+def _cmd_sweep(args) -> int:
+    if not args.sweep_file.is_file():
+        raise _UsageError(f"{args.sweep_file}: sweep: no such file")
+    raise NotImplementedYet("sweep is not implemented yet")
+
+
+_COMMANDS = {
+    "run": _cmd_run,
+    "crosscheck": _cmd_crosscheck,
+    "scenarios": _cmd_scenarios,
+    "reproduce": _cmd_reproduce,
+    "sweep": _cmd_sweep,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``crover`` console script; returns the exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        return _COMMANDS[args.command](args)
+    except _UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except NotImplementedYet as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_INTERNAL
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # an internal error: say what happened in one line, status 1
+        print(f"error: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

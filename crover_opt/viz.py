@@ -1,0 +1,67 @@
+"""Figures: maps, Gaussian-mixture ellipses, robots (the style of the paper's Fig. 6)."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")  # figures are written to files; no display is assumed
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Ellipse  # noqa: E402
+from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
+
+__all__ = ["draw_obstacles", "draw_gmm", "draw_scenario", "plot_scenario"]
+
+
+def draw_obstacles(ax, obstacles, *, show_pieces: bool = False) -> None:
+    for obstacle in obstacles:
+        ax.add_patch(PolygonPatch(obstacle.vertices, closed=True, facecolor="0.6",
+                                  edgecolor="0.25", linewidth=0.8, zorder=2))
+        if show_pieces and not obstacle.is_convex:
+            for piece in obstacle.convex_pieces:
+                ax.add_patch(PolygonPatch(piece.vertices, closed=True, fill=False,
+                                          edgecolor="0.4", linewidth=0.4, linestyle=":",
+                                          zorder=3))
+
+
+def draw_gmm(ax, gmm, *, color: str = "tab:blue", n_std: float = 2.0, alpha: float = 0.25,
+             min_weight: float = 1e-3) -> None:
+    """Ellipses at ``n_std`` standard deviations, opacity growing with the weight."""
+    wmax = float(np.max(gmm.weights))
+    for w, mean, cov in zip(gmm.weights, gmm.means, gmm.covariances, strict=True):
+        if w < min_weight:
+            continue
+        vals, vecs = np.linalg.eigh(cov)
+        angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
+        width, height = 2 * n_std * np.sqrt(vals[::-1])
+        ax.add_patch(Ellipse(mean, width, height, angle=angle, facecolor=color,
+                             edgecolor=color, alpha=alpha * (0.3 + 0.7 * w / wmax), zorder=1))
+
+
+def draw_scenario(ax, scenario, *, show_start: bool = True) -> None:
+    """Workspace, obstacles, initial and target mixtures and start positions."""
+    xmin, xmax, ymin, ymax = scenario.workspace.bounds
+    draw_obstacles(ax, scenario.obstacles, show_pieces=True)
+    if scenario.swarm.initial is not None:
+        draw_gmm(ax, scenario.swarm.initial, color="tab:blue")
+    draw_gmm(ax, scenario.swarm.target, color="tab:green")
+    if show_start:
+        p = scenario.start_positions
+        ax.scatter(p[:, 0], p[:, 1], s=6, facecolors="none", edgecolors="tab:blue",
+                   linewidths=0.6, zorder=4)
+    ax.set_xlim(xmin, xmax)
+    ax.set_ylim(ymin, ymax)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"{scenario.name}: {scenario.n_robots} robots")
+
+
+def plot_scenario(scenario, path) -> None:
+    """Write a picture of ``scenario`` to ``path``."""
+    fig, ax = plt.subplots(figsize=(7, 5.6))
+    draw_scenario(ax, scenario)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
