@@ -201,11 +201,11 @@ def _solve_var(w: np.ndarray, mu: np.ndarray, s: np.ndarray, alpha: float
         hi_a = np.where(excess == 0, za, hi_a)
         with np.errstate(divide="ignore", invalid="ignore"):
             newton = za - excess / slope
-        inside = np.isfinite(newton) & (newton > lo_a) & (newton < hi_a)
-        z_new = np.where(inside, newton, 0.5 * (lo_a + hi_a))
-        step = np.abs(z_new - za)
+        converged = np.isfinite(newton) & (np.abs(newton - za) <= tol[idx])
+        inside = np.isfinite(newton) & (newton >= lo_a) & (newton <= hi_a)
+        z_new = np.where(inside | converged, np.clip(newton, lo_a, hi_a), 0.5 * (lo_a + hi_a))
         lo[idx], hi[idx], z[idx] = lo_a, hi_a, z_new
-        done = (step <= tol[idx]) | ((hi_a - lo_a) <= tol[idx]) | (excess == 0)
+        done = converged | ((hi_a - lo_a) <= tol[idx]) | (excess == 0)
         active[idx[done]] = False
     return z, iterations
 

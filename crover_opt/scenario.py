@@ -604,7 +604,8 @@ def load_scenario(source: str | os.PathLike | None = None, *, robots: int | None
         planner = replace(planner, alpha=reader.check_number(alpha, "planner.alpha (--alpha)"))
     if kappa is not None:
         planner = replace(planner, kappa=reader.check_number(kappa, "planner.kappa (--kappa)"))
-    _validate_planner(planner, reader)
+    flags = {name for name, value in (("alpha", alpha), ("kappa", kappa)) if value is not None}
+    _validate_planner(planner, reader, flags)
 
     controller_t = reader.table(data, "controller", "")
     known_controller = {f.name for f in ControllerConfig.__dataclass_fields__.values()}
@@ -638,10 +639,11 @@ def load_scenario(source: str | os.PathLike | None = None, *, robots: int | None
                     warnings=tuple(reader.warnings))
 
 
-def _validate_planner(p: PlannerConfig, reader: _Reader) -> None:
+def _validate_planner(p: PlannerConfig, reader: _Reader, flags: set[str]) -> None:
     def check(name: str, ok: bool, rule: str) -> None:
         if not ok:
-            raise reader.fail(f"planner.{name}", f"must be {rule}, got {getattr(p, name)!r}")
+            label = f"planner.{name}" + (f" (--{name})" if name in flags else "")
+            raise reader.fail(label, f"must be {rule}, got {getattr(p, name)!r}")
 
     check("alpha", 0.0 < p.alpha <= 1.0, "in (0, 1]")
     check("horizon", p.horizon >= 1, ">= 1")
