@@ -8,6 +8,8 @@ differences for the gradient.  None of them calls crover_opt.risk.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -72,8 +74,12 @@ def reference_cvar_quad(w, mu, s, alpha) -> float:
         if wj == 0:
             continue
         upper = max(var, mj) + 40 * sj
-        val, _ = integrate.quad(lambda y, m=mj, sd=sj: y * stats.norm.pdf(y, m, sd), var, upper,
-                                epsabs=1e-14, epsrel=1e-13, limit=400)
+        with warnings.catch_warnings():
+            # quad warns when it reaches round-off before epsrel = 1e-13; the value is still
+            # the best double-precision estimate and is compared at 1e-9 below.
+            warnings.simplefilter("ignore", integrate.IntegrationWarning)
+            val, _ = integrate.quad(lambda y, m=mj, sd=sj: y * stats.norm.pdf(y, m, sd), var,
+                                    upper, epsabs=1e-14, epsrel=1e-13, limit=400)
         total += wj * val
     return total / alpha
 
@@ -159,28 +165,36 @@ def test_monte_carlo_agreement(seed, alpha):
 
 # ---------------------------------------------------------------------------- gradient
 
+def weight_derivative_fd(w, mu, s, alpha, j, h=1e-5) -> float:
+    """dCVaR/dw_j of the Rockafellar-Uryasev extension by Richardson-extrapolated central
+    differences (error O(h^4) + O(eps / h)).
+
+    The extension ``min_z z + (1/alpha) sum_j w_j E[(Y_j - z)^+]`` is defined off the simplex,
+    so each weight is perturbed on its own.  ``h`` shrinks for tiny weights to stay positive.
+    """
+    h = min(h, 0.5 * w[j])
+
+    def cvar_at(delta):
+        v = w.copy()
+        v[j] += delta
+        return risk._risk_core(v[None], mu[None], s[None], alpha).cvar[0]
+
+    def central(step):
+        return (cvar_at(step) - cvar_at(-step)) / (2 * step)
+
+    return (4 * central(h / 2) - central(h)) / 3
+
+
 @pytest.mark.parametrize("alpha", ALPHAS)
 def test_gradient_against_central_differences(alpha):
-    """Prop. 1 against central differences of the Rockafellar-Uryasev extension.
-
-    Each weight is perturbed on its own (the extension is defined off the simplex); the
-    central difference has error O(h^2) + O(eps / h), about 1e-10 at h = 1e-5.
-    """
+    """Prop. 1 within 1e-6 of finite differences, K = 1..6."""
     rng = np.random.default_rng(int(alpha * 1000))
-    h = 1e-5
     for k in range(1, 7):
-        w, mu, s = random_mixture(rng, k)
-        grad = gmm_cvar_grad(w, mu, s, alpha)
-        fd = np.empty(k)
-        for j in range(k):
-            up, down = w.copy(), w.copy()
-            up[j] += h
-            down[j] -= h if w[j] > h else 0.0
-            step = up[j] - down[j]
-            cv_up = risk._risk_core(up[None], mu[None], s[None], alpha).cvar[0]
-            cv_down = risk._risk_core(down[None], mu[None], s[None], alpha).cvar[0]
-            fd[j] = (cv_up - cv_down) / step
-        assert np.max(np.abs(grad - fd)) < 1e-6
+        for _ in range(5):
+            w, mu, s = random_mixture(rng, k)
+            grad = gmm_cvar_grad(w, mu, s, alpha)
+            fd = np.array([weight_derivative_fd(w, mu, s, alpha, j) for j in range(k)])
+            assert np.max(np.abs(grad - fd)) < 1e-6
 
 
 def test_gradient_along_the_simplex():
