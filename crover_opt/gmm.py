@@ -142,6 +142,24 @@ class GaussianMixture:
         w = self.weights[keep]
         return GaussianMixture(w / w.sum(), self.means[keep], self.covariances[keep])
 
+    def merged_small(self, min_weight: float) -> GaussianMixture:
+        """Fold every component lighter than ``min_weight`` into the nearest heavier one.
+
+        The weight moves to the component whose mean is closest, so the total and (to first
+        order) the spatial distribution are kept while the number of components shrinks.
+        The heaviest component always stays.
+        """
+        keep = self.weights >= min_weight
+        keep[np.argmax(self.weights)] = True
+        if np.all(keep):
+            return self
+        kept = np.nonzero(keep)[0]
+        w = self.weights[kept].copy()
+        for j in np.nonzero(~keep)[0]:
+            nearest = np.argmin(np.sum((self.means[kept] - self.means[j]) ** 2, axis=1))
+            w[nearest] += self.weights[j]
+        return GaussianMixture(w / w.sum(), self.means[kept], self.covariances[kept])
+
     def to_dict(self) -> dict:
         return {
             "weights": self.weights.tolist(),

@@ -1,0 +1,214 @@
+"""Transport graph over the GC set: neighbours, W2 stage costs, Dijkstra terminal costs.
+
+Weight may move between two GCs in one macro step only when their means are within the
+transport radius and the straight segment between them clears every obstacle (section IV-A,
+Fig. 3).  The stage cost of a move is ``W2^2`` (eq. 1, computed once per map).  The terminal
+cost ``Q(m, n)`` of (9a) is the length, in summed ``W2^2``, of the cheapest chain of moves
+from GC ``m`` to target component ``n`` (Dijkstra on the graph whose nodes are the GCs and
+the target components, scipy.sparse.csgraph).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import shapely
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+
+from ..gmm import GaussianMixture, w2_squared_pairwise
+from .discretization import GCSet
+
+__all__ = [
+    "TRANSPORT_RADIUS_FACTOR",
+    "TransportGraph",
+    "transport_radius",
+    "macro_step_duration",
+    "segments_clear",
+    "build_transport_graph",
+    "source_edges",
+]
+
+# Default transport radius in grid spacings: 1.5 reaches the 8-neighbourhood (diagonal at
+# sqrt(2) = 1.41) and no farther.
+TRANSPORT_RADIUS_FACTOR = 1.5
+# Fraction of v_max the robots are asked to sustain while tracking the plan.
+TRACKING_SPEED_FRACTION = 0.7
+
+
+def transport_radius(planner, robot) -> float:
+    """How far GC means may be apart for weight to move between them in one macro step.
+
+    ``planner.transport_radius`` if set; else ``TRACKING_SPEED_FRACTION * v_max *
+    macro_step`` when ``planner.macro_step`` is set; else 1.5 grid spacings.
+    """
+    if planner.transport_radius is not None:
+        return float(planner.transport_radius)
+    if planner.macro_step is not None:
+        return TRACKING_SPEED_FRACTION * robot.v_max * planner.macro_step
+    return TRANSPORT_RADIUS_FACTOR * planner.grid_spacing
+
+
+def macro_step_duration(planner, robot) -> float:
+    """Simulated seconds per macro step: the time to cover the transport radius at the
+    tracking speed, unless ``planner.macro_step`` is set."""
+    if planner.macro_step is not None:
+        return float(planner.macro_step)
+    return transport_radius(planner, robot) / (TRACKING_SPEED_FRACTION * robot.v_max)
+
+
+def segments_clear(starts: np.ndarray, ends: np.ndarray, obstacles) -> np.ndarray:
+    """Whether each segment ``starts[i] -> ends[i]`` misses every obstacle, ``(E,)``."""
+    starts = np.atleast_2d(starts)
+    ends = np.atleast_2d(ends)
+    clear = np.ones(len(starts), dtype=bool)
+    if not obstacles or len(starts) == 0:
+        return clear
+    moving = np.any(starts != ends, axis=1)
+    lines = shapely.linestrings(np.stack([starts[moving], ends[moving]], axis=1))
+    hit = np.zeros(len(lines), dtype=bool)
+    for obstacle in obstacles:
+        shape = obstacle.to_shapely()
+        shapely.prepare(shape)
+        hit |= shapely.intersects(lines, shape)
+    clear[moving] = ~hit
+    points = ~moving
+    if np.any(points):
+        from ..geometry import union_signed_distance
+        clear[points] = union_signed_distance(starts[points], obstacles) > 0
+    return clear
+
+
+@dataclass(frozen=True, eq=False)
+class TransportGraph:
+    """Neighbourhoods of the GCs (CSR, each GC its own neighbour) and their costs.
+
+    Attributes
+    ----------
+    gcs : GCSet
+    radius : float, metres
+    indptr, indices : CSR arrays; the neighbours of GC ``g`` are
+        ``indices[indptr[g]:indptr[g + 1]]``
+    edge_cost : W2^2 of each CSR entry
+    target : GaussianMixture, the target distribution
+    terminal_cost : (G, N_target) array, Q(m, n); ``inf`` where ``n`` cannot be reached
+    """
+
+    gcs: GCSet
+    radius: float
+    indptr: np.ndarray
+    indices: np.ndarray
+    edge_cost: np.ndarray
+    target: GaussianMixture
+    terminal_cost: np.ndarray
+    obstacles: tuple
+
+    @property
+    def n_edges(self) -> int:
+        return len(self.indices)
+
+    def degree(self, nodes) -> np.ndarray:
+        nodes = np.asarray(nodes)
+        return self.indptr[nodes + 1] - self.indptr[nodes]
+
+
+def _neighbour_pairs(points_a, points_b, radius, obstacles):
+    """All pairs (i, j) with |a_i - b_j| <= radius and a clear segment."""
+    tree_b = cKDTree(points_b)
+    lists = tree_b.query_ball_point(points_a, radius)
+    counts = np.array([len(x) for x in lists])
+    rows = np.repeat(np.arange(len(points_a)), counts)
+    cols = np.fromiter((j for x in lists for j in x), dtype=int, count=int(counts.sum()))
+    ok = segments_clear(points_a[rows], points_b[cols], obstacles)
+    return rows[ok], cols[ok]
+
+
+def build_transport_graph(gcs: GCSet, target: GaussianMixture, radius: float,
+                          obstacles=()) -> TransportGraph:
+    """Neighbours within ``radius``, W2^2 edge costs and Dijkstra terminal costs."""
+    obstacles = tuple(obstacles)
+    rows, cols = _neighbour_pairs(gcs.means, gcs.means, radius, obstacles)
+    order = np.lexsort((cols, rows))
+    rows, cols = rows[order], cols[order]
+    cost = _pair_w2(gcs.means, gcs.covariances, rows, gcs.means, gcs.covariances, cols)
+    g = gcs.size
+    indptr = np.zeros(g + 1, dtype=int)
+    np.add.at(indptr, rows + 1, 1)
+    indptr = np.cumsum(indptr)
+
+    # Target components as extra nodes, linked to the GCs within the radius (or, when none
+    # is, to the nearest reachable GCs), so that Dijkstra ends exactly at each target.
+    t = target.n_components
+    t_rows, t_cols = _neighbour_pairs(target.means, gcs.means, radius, obstacles)
+    for n in range(t):
+        if not np.any(t_rows == n):
+            order_n = np.argsort(np.linalg.norm(gcs.means - target.means[n], axis=1))
+            for m in order_n:
+                if segments_clear(target.means[n:n + 1], gcs.means[m:m + 1], obstacles)[0]:
+                    t_rows = np.append(t_rows, n)
+                    t_cols = np.append(t_cols, m)
+                    break
+    t_cost = _pair_w2(target.means, target.covariances, t_rows, gcs.means, gcs.covariances,
+                      t_cols)
+    # Undirected graph: W2 is symmetric.  A zero cost would read as "no edge" in a sparse
+    # matrix, so self-loops are left out (they never shorten a path).
+    moving = rows != cols
+    src = np.concatenate([rows[moving], g + t_rows])
+    dst = np.concatenate([cols[moving], t_cols])
+    w = np.concatenate([cost[moving], t_cost])
+    w = np.maximum(w, 1e-12)
+    graph = sp.coo_matrix((w, (src, dst)), shape=(g + t, g + t)).tocsr()
+    dist = dijkstra(graph, directed=False, indices=np.arange(g, g + t))
+    terminal = dist[:, :g].T.copy()
+    return TransportGraph(gcs=gcs, radius=float(radius), indptr=indptr, indices=cols,
+                          edge_cost=cost, target=target, terminal_cost=terminal,
+                          obstacles=obstacles)
+
+
+def _pair_w2(m1, c1, i, m2, c2, j) -> np.ndarray:
+    """W2^2 between component ``i[e]`` of (m1, c1) and ``j[e]`` of (m2, c2), per pair."""
+    if len(i) == 0:
+        return np.zeros(0)
+    a_cov, b_cov = c1[i], c2[j]
+    mean_term = np.sum((m1[i] - m2[j]) ** 2, axis=1)
+    tr12 = np.einsum("eij,eji->e", a_cov, b_cov)
+    det_prod = np.linalg.det(a_cov) * np.linalg.det(b_cov)
+    cross = np.sqrt(np.clip(tr12 + 2.0 * np.sqrt(np.clip(det_prod, 0, None)), 0, None))
+    w2sq = mean_term + np.trace(a_cov, axis1=1, axis2=2) + np.trace(b_cov, axis1=1, axis2=2) \
+        - 2.0 * cross
+    return np.clip(w2sq, 0.0, None)
+
+
+def source_edges(graph: TransportGraph, source: GaussianMixture
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """First-hop moves from the components of the current swarm GMM to GCs.
+
+    The current GMM (from EM or EstGMM) need not consist of GCs.  Each component links to the
+    GCs within the transport radius that can still reach every target; a component with none
+    (an outlier far from the grid) links to its nearest such GC.
+
+    Returns ``(indptr, indices, cost)`` in CSR form over the source components.
+    """
+    gcs = graph.gcs
+    reachable = np.all(np.isfinite(graph.terminal_cost), axis=1)
+    rows, cols = _neighbour_pairs(source.means, gcs.means, graph.radius, graph.obstacles)
+    keep = reachable[cols]
+    rows, cols = rows[keep], cols[keep]
+    missing = np.setdiff1d(np.arange(source.n_components), rows)
+    candidates = np.nonzero(reachable)[0]
+    for i in missing:
+        d = np.linalg.norm(gcs.means[candidates] - source.means[i], axis=1)
+        best = candidates[np.argsort(d)]
+        clear = segments_clear(np.repeat(source.means[i:i + 1], min(len(best), 32), axis=0),
+                               gcs.means[best[:32]], graph.obstacles)
+        pick = best[:32][clear][0] if np.any(clear) else best[0]
+        rows = np.append(rows, i)
+        cols = np.append(cols, pick)
+    order = np.lexsort((cols, rows))
+    rows, cols = rows[order], cols[order]
+    cost = _pair_w2(source.means, source.covariances, rows, gcs.means, gcs.covariances, cols)
+    indptr = np.zeros(source.n_components + 1, dtype=int)
+    np.add.at(indptr, rows + 1, 1)
+    return np.cumsum(indptr), cols, cost
