@@ -108,7 +108,10 @@ class PlannerConfig:
     eta: float = 1e-3              # OptiGMM stopping tolerance (Alg. 2)
     max_iterations: int = 50       # OptiGMM iteration cap
     density_bound: float = 1.0     # the bound of (9h) on a GC's weight; 1 leaves it inactive
-    outlier_threshold: float = 1e-6  # eta of Alg. 1: pdf below it makes a robot an outlier
+    # eta of Alg. 1, relative to the plan's highest component peak density (see
+    # macro.estimation.outlier_threshold): a robot below it is an outlier.
+    outlier_threshold: float = 1e-3
+    min_component_weight: float = 5e-3  # lighter planned components fold into neighbours
     transport_radius: float | None = None  # metres; None: derived from v_max and the step
     macro_step: float | None = None        # seconds of simulated time per macro step
 
@@ -656,7 +659,8 @@ def _validate_planner(p: PlannerConfig, reader: _Reader, flags: set[str]) -> Non
     check("eta", p.eta > 0, "> 0")
     check("max_iterations", p.max_iterations >= 1, ">= 1")
     check("density_bound", 0.0 < p.density_bound <= 1.0, "in (0, 1]")
-    check("outlier_threshold", p.outlier_threshold >= 0, ">= 0")
+    check("outlier_threshold", 0 <= p.outlier_threshold < 1, "in [0, 1)")
+    check("min_component_weight", 0 <= p.min_component_weight < 1, "in [0, 1)")
     if p.transport_radius is not None:
         check("transport_radius", p.transport_radius > 0, "> 0")
     if p.macro_step is not None:

@@ -112,7 +112,7 @@ def obstacle_weight_matrices(means, obstacles, kappa: float, influence: float) -
 def risk_aware_covariances(weight_matrices: np.ndarray, lb: float, ub: float,
                            solver: str = "clarabel") -> np.ndarray:
     """Solve eq. (21) for every GC in one Drake program; returns ``(G, 2, 2)``."""
-    from pydrake.solvers import ClarabelSolver, MathematicalProgram, ScsSolver
+    from pydrake.solvers import ClarabelSolver, MathematicalProgram, ScsSolver, SolverOptions
 
     a = np.asarray(weight_matrices, dtype=float)
     prog = MathematicalProgram()
@@ -125,7 +125,12 @@ def risk_aware_covariances(weight_matrices: np.ndarray, lb: float, ub: float,
         prog.AddMaximizeLogDeterminantCost(s)
         prog.AddBoundingBoxConstraint([lb, lb, -ub], [ub, ub, ub], [s[0, 0], s[1, 1], s[0, 1]])
     backend = {"clarabel": ClarabelSolver, "scs": ScsSolver}[solver]()
-    result = backend.Solve(prog)
+    options = SolverOptions()
+    if solver == "clarabel":
+        # Tight gaps: the covariances are tested as KKT points of eq. (21) to 1e-5.
+        for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas"):
+            options.SetOption(ClarabelSolver.id(), key, 1e-10)
+    result = backend.Solve(prog, None, options)
     if not result.is_success():
         raise SolverError(f"eq. (21) covariance program failed: {result.get_solution_result()}")
     cov = np.array([result.GetSolution(s) for s in blocks]).reshape(len(a), 2, 2)

@@ -117,9 +117,9 @@ class MacroProblem:
         if self.n_rows == 0:
             empty = np.zeros(0)
             return RiskEvaluation(empty, empty, np.zeros((0, 0)), np.zeros((0, 0)), 0)
-        w = self.row_weights(flows)
-        stds = np.where(w > 0, self.risk_stds, 1.0)
-        return _risk_core(w, self.risk_means, stds, self.alpha)
+        # Padding columns carry weight 0 (ignored) and std 1; a GC of weight 0 keeps its own
+        # std, which its gradient entry (eq. 25) needs.
+        return _risk_core(self.row_weights(flows), self.risk_means, self.risk_stds, self.alpha)
 
     def cvar(self, flows: np.ndarray) -> np.ndarray:
         """Exact CVaR of every (step, obstacle), ``(h, N_o)``."""

@@ -18,7 +18,7 @@ import shapely
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from ..gmm import GaussianMixture, w2_squared_pairwise
+from ..gmm import GaussianMixture
 from .discretization import GCSet
 
 __all__ = [
@@ -152,15 +152,17 @@ def build_transport_graph(gcs: GCSet, target: GaussianMixture, radius: float,
                     break
     t_cost = _pair_w2(target.means, target.covariances, t_rows, gcs.means, gcs.covariances,
                       t_cols)
-    # Undirected graph: W2 is symmetric.  A zero cost would read as "no edge" in a sparse
-    # matrix, so self-loops are left out (they never shorten a path).
+    # GC moves go both ways (W2 is symmetric; both directions are in rows/cols).  A target
+    # node only ever ends a chain: its links point from the GC to the target, and Dijkstra
+    # runs from each target over the reversed graph, so no chain passes through a target.
+    # A zero cost would read as "no edge" in a sparse matrix, so self-loops are left out
+    # (they never shorten a path) and other costs are kept above zero.
     moving = rows != cols
-    src = np.concatenate([rows[moving], g + t_rows])
-    dst = np.concatenate([cols[moving], t_cols])
-    w = np.concatenate([cost[moving], t_cost])
-    w = np.maximum(w, 1e-12)
+    src = np.concatenate([rows[moving], t_cols])
+    dst = np.concatenate([cols[moving], g + t_rows])
+    w = np.maximum(np.concatenate([cost[moving], t_cost]), 1e-12)
     graph = sp.coo_matrix((w, (src, dst)), shape=(g + t, g + t)).tocsr()
-    dist = dijkstra(graph, directed=False, indices=np.arange(g, g + t))
+    dist = dijkstra(graph.T.tocsr(), directed=True, indices=np.arange(g, g + t))
     terminal = dist[:, :g].T.copy()
     return TransportGraph(gcs=gcs, radius=float(radius), indptr=indptr, indices=cols,
                           edge_cost=cost, target=target, terminal_cost=terminal,

@@ -1,0 +1,89 @@
+"""The swarm GMM from robot positions (section IV-B): EM at the start, EstGMM (Alg. 1) after.
+
+EstGMM keeps the plan ``p*_k`` as the GMM of the robots that follow it and represents each
+outlier (a robot where ``p*_k`` has density below ``eta``) by its most likely GC of C; the
+two parts are merged with weights proportional to their robot counts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..gmm import GaussianMixture, fit_gmm
+from .discretization import GCSet
+
+__all__ = ["EstGMMResult", "initial_gmm", "est_gmm", "outlier_threshold"]
+
+
+@dataclass(frozen=True, eq=False)
+class EstGMMResult:
+    """``gmm`` is p_k^est; ``outliers`` flags the outlier robots; ``outlier_gcs`` are the
+    GCs (indices into C) that represent them."""
+
+    gmm: GaussianMixture
+    outliers: np.ndarray
+    outlier_gcs: np.ndarray
+
+    @property
+    def n_outliers(self) -> int:
+        return int(self.outliers.sum())
+
+
+def initial_gmm(positions, *, max_components: int = 8, seed: int = 0) -> GaussianMixture:
+    """p_0 by EM (scikit-learn) with the number of components chosen by BIC (Alg. 3, l. 2)."""
+    return fit_gmm(positions, max_components=max_components, seed=seed)
+
+
+def outlier_threshold(planned: GaussianMixture, relative: float) -> float:
+    """An absolute density threshold ``eta`` for Alg. 1 from a relative one.
+
+    ``eta = relative * max_j w_j N(mu_j; mu_j, Sigma_j)``: the density a robot must reach, as
+    a fraction of the plan's highest component peak.  A pdf threshold in 1/m^2 depends on
+    the map's scale; this one does not (1e-3 flags robots beyond about 3.7 standard
+    deviations of the heaviest component).
+    """
+    peaks = planned.weights / (2 * np.pi * np.sqrt(np.linalg.det(planned.covariances)))
+    return float(relative * peaks.max())
+
+
+def est_gmm(gcs: GCSet, positions, planned: GaussianMixture, eta: float) -> EstGMMResult:
+    """Alg. 1: EstGMM.
+
+    Parameters
+    ----------
+    gcs : the set C
+    positions : (N_r, 2) robot positions, metres
+    planned : p*_k, the planned mixture for the current step
+    eta : absolute density threshold (1/m^2) below which a robot is an outlier
+    """
+    x = np.atleast_2d(np.asarray(positions, dtype=float))
+    n_r = len(x)
+    density = planned.pdf(x)                       # line 3
+    outliers = density < eta                       # line 4
+    n_out = int(outliers.sum())
+    if n_out == 0:
+        return EstGMMResult(planned, outliers, np.zeros(0, dtype=int))
+    likely = np.argmax(gcs.component_pdfs(x[outliers]), axis=1)   # lines 6-9
+    counts = np.bincount(likely, minlength=gcs.size) / n_r        # line 10
+    ids = np.nonzero(counts)[0]                                   # line 13
+    if n_out == n_r:
+        w = counts[ids]
+        return EstGMMResult(GaussianMixture(w / w.sum(), gcs.means[ids], gcs.covariances[ids]),
+                            outliers, ids)
+    # Line 14: inliers keep p*_k with weight (N_r - N_ro) / N_r, outliers their GCs.
+    weights = np.concatenate([planned.weights * (n_r - n_out) / n_r, counts[ids]])
+    means = np.concatenate([planned.means, gcs.means[ids]])
+    covs = np.concatenate([planned.covariances, gcs.covariances[ids]])
+    merged = _merge_identical(weights, means, covs)
+    return EstGMMResult(merged, outliers, ids)
+
+
+def _merge_identical(weights, means, covs) -> GaussianMixture:
+    """Sum the weights of components that are the same Gaussian (a GC on both sides)."""
+    key = np.round(np.c_[means, covs.reshape(len(covs), -1)], 9)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    w = np.zeros(len(first))
+    np.add.at(w, inverse.ravel(), weights)
+    return GaussianMixture(w / w.sum(), means[first], covs[first])

@@ -1,0 +1,332 @@
+"""Macroscopic planner: GC set (eq. 21), transport graph, flow paths, OptiGMM, EstGMM."""
+
+from __future__ import annotations
+
+import heapq
+
+import numpy as np
+import pytest
+import shapely
+from scipy.optimize import minimize
+
+from crover_opt.geometry import Polygon, union_signed_distance
+from crover_opt.gmm import GaussianMixture, w2_squared_pairwise
+from crover_opt.macro import discretization as disc
+from crover_opt.macro.discretization import GCSet, build_gc_set, grid_means
+from crover_opt.macro.estimation import est_gmm, initial_gmm, outlier_threshold
+from crover_opt.macro.flow import flow_paths
+from crover_opt.macro.optigmm import (
+    FEASIBILITY_TOL,
+    build_macro_problem,
+    kkt_residual,
+    solve_optigmm,
+    stay_flows,
+)
+from crover_opt.macro.transport import build_transport_graph, segments_clear
+from crover_opt.scenario import load_scenario
+
+
+@pytest.fixture(autouse=True)
+def private_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("CROVER_CACHE_DIR", str(tmp_path / "cache"))
+    disc._MEMORY_CACHE.clear()
+
+
+def eq21_objective(sigma, a):
+    """tr(A S) - log det S in the three free entries (s11, s22, s12)."""
+    s11, s22, s12 = sigma
+    det = s11 * s22 - s12**2
+    if det <= 0:
+        return np.inf
+    return a[0, 0] * s11 + a[1, 1] * s22 + 2 * a[0, 1] * s12 - np.log(det)
+
+
+# ------------------------------------------------------------------------- discretisation
+
+def test_grid_is_the_papers_320_means():
+    means = grid_means((0, 200, 0, 160), 10.0)
+    assert len(means) == 320
+    assert set(np.unique(means[:, 0])) == set(np.arange(5, 200, 10.0))
+    assert set(np.unique(means[:, 1])) == set(np.arange(5, 160, 10.0))
+
+
+def test_gcs_near_obstacles_are_removed():
+    s = load_scenario("scenario1")
+    gcs = build_gc_set(s.workspace.bounds, s.convex_obstacles, spacing=10.0, kappa=5.0)
+    assert gcs.size + len(gcs.removed) == 320
+    assert np.all(union_signed_distance(gcs.means, s.obstacles) >= 2.5)
+    assert np.all(union_signed_distance(gcs.removed, s.obstacles) < 2.5)
+
+
+def test_eq21_without_active_bounds_is_a_inverse():
+    rng = np.random.default_rng(0)
+    a = []
+    for _ in range(20):
+        m = rng.normal(size=(2, 2))
+        a.append(m @ m.T + 0.5 * np.eye(2))  # A^-1 well inside the bounds below
+    a = np.array(a)
+    cov = disc.risk_aware_covariances(a, lb=1e-3, ub=1e3)
+    np.testing.assert_allclose(cov, np.linalg.inv(a), rtol=1e-5, atol=1e-7)
+
+
+def test_eq21_with_active_bounds_is_a_kkt_point():
+    """One obstacle: A has rank one, so the upper bound is active along the wall."""
+    lb, ub = 0.01, 4.0
+    n = np.array([0.6, 0.8])
+    a = np.array([5.0 * np.outer(n, n), 50.0 * np.eye(2), np.zeros((2, 2))])
+    cov = disc.risk_aware_covariances(a, lb, ub)
+    for k in range(3):
+        s11, s22, s12 = cov[k, 0, 0], cov[k, 1, 1], cov[k, 0, 1]
+        det = s11 * s22 - s12**2
+        grad = np.array([a[k, 0, 0] - s22 / det, a[k, 1, 1] - s11 / det,
+                         2 * a[k, 0, 1] + 2 * s12 / det])
+        # Relative stationarity: each partial derivative is a difference of two terms.
+        term_size = np.array([abs(a[k, 0, 0]) + s22 / det, abs(a[k, 1, 1]) + s11 / det,
+                              2 * abs(a[k, 0, 1]) + 2 * abs(s12) / det])
+        x = np.array([s11, s22, s12])
+        lo, hi = np.array([lb, lb, -ub]), np.array([ub, ub, ub])
+        for g, xi, l, h, size in zip(grad, x, lo, hi, term_size, strict=True):
+            scale = max(1.0, size)
+            if xi <= l + 1e-6 * max(1, abs(l)):
+                assert g >= -1e-5 * scale          # at the lower bound: may only push down
+            elif xi >= h - 1e-6 * max(1, abs(h)):
+                assert g <= 1e-5 * scale           # at the upper bound: may only push up
+            else:
+                assert abs(g) <= 1e-5 * scale      # interior: stationary
+        # An independent local solver on the same three-variable problem agrees.
+        ref = minimize(eq21_objective, x0=[1.0, 1.0, 0.0], args=(a[k],), method="L-BFGS-B",
+                       bounds=list(zip(lo, hi, strict=True)), options={"ftol": 1e-14,
+                                                                       "gtol": 1e-12})
+        assert eq21_objective(x, a[k]) <= ref.fun + 1e-7
+    np.testing.assert_allclose(cov[1], np.eye(2) / 50.0, rtol=1e-5)  # interior: A^-1
+    np.testing.assert_allclose(cov[2], ub * np.eye(2), rtol=1e-6, atol=1e-6)  # kappa = 0
+
+
+def test_kappa_zero_gives_circles_and_kappa_shrinks_near_walls():
+    s = load_scenario("narrow_passages")
+    flat = build_gc_set(s.workspace.bounds, s.convex_obstacles, spacing=1.0, kappa=0.0)
+    np.testing.assert_allclose(flat.covariances, np.broadcast_to(np.eye(2), flat.covariances.shape),
+                               rtol=1e-6, atol=1e-6)
+    aware = build_gc_set(s.workspace.bounds, s.convex_obstacles, spacing=1.0, kappa=5.0)
+    in_passage = np.nonzero(np.all(np.isclose(aware.means, [15.5, 4.5]), axis=1))[0]
+    assert len(in_passage) == 1
+    c = aware.covariances[in_passage[0]]
+    assert c[1, 1] < 0.05 and c[0, 0] > 5 * c[1, 1]  # thin across the passage, long along it
+
+
+def test_gc_set_is_cached_in_memory_and_on_disk(tmp_path):
+    s = load_scenario("scenario1")
+    first = build_gc_set(s.workspace.bounds, s.convex_obstacles, spacing=10.0, kappa=5.0)
+    assert build_gc_set(s.workspace.bounds, s.convex_obstacles, spacing=10.0,
+                        kappa=5.0) is first
+    disc._MEMORY_CACHE.clear()
+    again = build_gc_set(s.workspace.bounds, s.convex_obstacles, spacing=10.0, kappa=5.0)
+    assert again is not first
+    np.testing.assert_array_equal(again.covariances, first.covariances)
+    assert list((tmp_path / "cache").glob("gcset-*.npz"))
+
+
+# ------------------------------------------------------------------------------ transport
+
+@pytest.fixture(scope="module")
+def scenario2_graph():
+    s = load_scenario("scenario2")
+    gcs = build_gc_set(s.workspace.bounds, s.convex_obstacles, spacing=10.0, kappa=5.0,
+                       cache=False)
+    return s, build_transport_graph(gcs, s.swarm.target, 15.0, s.convex_obstacles)
+
+
+def dijkstra_reference(n_nodes, edges, source):
+    adj = [[] for _ in range(n_nodes)]
+    for a, b, w in edges:
+        adj[a].append((b, w))
+        adj[b].append((a, w))
+    dist = [np.inf] * n_nodes
+    dist[source] = 0.0
+    heap = [(0.0, source)]
+    while heap:
+        d, u = heapq.heappop(heap)
+        if d > dist[u]:
+            continue
+        for v, w in adj[u]:
+            if d + w < dist[v]:
+                dist[v] = d + w
+                heapq.heappush(heap, (dist[v], v))
+    return np.array(dist)
+
+
+def test_graph_edges(scenario2_graph):
+    s, graph = scenario2_graph
+    gcs = graph.gcs
+    rows = np.repeat(np.arange(gcs.size), graph.degree(np.arange(gcs.size)))
+    cols = graph.indices
+    assert np.all(np.linalg.norm(gcs.means[rows] - gcs.means[cols], axis=1) <= 15.0 + 1e-9)
+    assert set(zip(rows, cols, strict=True)) == set(zip(cols, rows, strict=True))  # symmetric
+    assert np.all(graph.degree(np.arange(gcs.size)) >= 1)
+    moving = rows != cols
+    union = shapely.union_all([o.to_shapely() for o in s.obstacles])
+    lines = shapely.linestrings(np.stack([gcs.means[rows[moving]], gcs.means[cols[moving]]], 1))
+    assert not np.any(shapely.intersects(lines, union))
+    expected = w2_squared_pairwise(gcs.means, gcs.covariances, gcs.means, gcs.covariances)
+    np.testing.assert_allclose(graph.edge_cost, expected[rows, cols], rtol=1e-10, atol=1e-9)
+
+
+def test_terminal_cost_against_a_python_dijkstra(scenario2_graph):
+    _, graph = scenario2_graph
+    gcs, target = graph.gcs, graph.target
+    g = gcs.size
+    rows = np.repeat(np.arange(g), graph.degree(np.arange(g)))
+    edges = [(a, b, max(w, 1e-12)) for a, b, w in zip(rows, graph.indices, graph.edge_cost,
+                                                       strict=True) if a != b]
+    t_cost = w2_squared_pairwise(target.means, target.covariances, gcs.means, gcs.covariances)
+    near = np.linalg.norm(target.means[:, None] - gcs.means[None], axis=2) <= 15.0
+    for n in range(target.n_components):
+        links = [(g + n, m, t_cost[n, m]) for m in np.nonzero(near[n])[0]
+                 if segments_clear(target.means[n:n + 1], gcs.means[m:m + 1], graph.obstacles)[0]]
+        dist = dijkstra_reference(g + target.n_components, edges + links, g + n)
+        np.testing.assert_allclose(graph.terminal_cost[:, n], dist[:g], rtol=1e-10)
+
+
+# ------------------------------------------------------------------------------ flow paths
+
+def test_flow_paths_against_enumeration(scenario2_graph):
+    s, graph = scenario2_graph
+    source = s.swarm.initial
+    flows = flow_paths(source, graph, horizon=2, lambda_stage=1.0, lambda_terminal=3.0)
+    gcs = graph.gcs
+    nbrs = {g: list(graph.indices[graph.indptr[g]:graph.indptr[g + 1]]) for g in range(gcs.size)}
+    reach = np.all(np.isfinite(graph.terminal_cost), axis=1)
+    d_src = np.linalg.norm(source.means[:, None] - gcs.means[None], axis=2)
+    expected = {}
+    for i in range(source.n_components):
+        for a in np.nonzero((d_src[i] <= graph.radius) & reach)[0]:
+            first = w2_squared_pairwise(source.means[i:i + 1], source.covariances[i:i + 1],
+                                        gcs.means[a:a + 1], gcs.covariances[a:a + 1])[0, 0]
+            for b in nbrs[a]:
+                second = w2_squared_pairwise(gcs.means[a:a + 1], gcs.covariances[a:a + 1],
+                                             gcs.means[b:b + 1], gcs.covariances[b:b + 1])[0, 0]
+                for n in range(source.n_components and graph.target.n_components):
+                    expected[(i, a, b, n)] = first + second + 3.0 * graph.terminal_cost[b, n]
+    got = {tuple(p): c for p, c in zip(flows.paths.tolist(), flows.cost, strict=True)}
+    assert got.keys() == expected.keys()
+    for key, value in expected.items():
+        assert got[key] == pytest.approx(value, rel=1e-9)
+    # M_p F and P_p F against explicit sums.
+    f = np.random.default_rng(0).random(flows.n_flows)
+    for p in range(2):
+        omega = flows.weight_maps[p] @ f
+        for j, gc in enumerate(flows.layer_gcs[p]):
+            assert omega[j] == pytest.approx(f[flows.paths[:, p + 1] == gc].sum())
+    pairs = flows.pair_index[1]
+    pi = flows.transition_maps[1] @ f
+    for (a, b), value in zip(pairs[:5], pi[:5], strict=True):
+        mask = (flows.paths[:, 1] == a) & (flows.paths[:, 2] == b)
+        assert value == pytest.approx(f[mask].sum())
+    stay = stay_flows(flows, gcs)
+    a_marg, b_marg = flows.marginal_constraints()
+    np.testing.assert_allclose(a_marg @ stay, b_marg, atol=1e-14)
+
+
+# ------------------------------------------------------------------------------- OptiGMM
+
+def wall_problem(alpha, *, kappa=0.0, offset=8.0, epsilon=0.0):
+    """A swarm above a long wall, the target below its far end: the cheap route hugs it."""
+    wall = Polygon.from_vertices([[20, 20], [70, 20], [70, 26], [20, 26]])
+    bounds = (0, 100, 0, 60)
+    gcs = build_gc_set(bounds, (wall,), spacing=5.0, kappa=kappa, cache=False)
+    target = GaussianMixture([1.0], [[85, 10]], [np.eye(2) * 9])
+    graph = build_transport_graph(gcs, target, 7.5, (wall,))
+    source = GaussianMixture([1.0], [[45, 26 + offset]], [np.eye(2) * 4])
+    return build_macro_problem(source, graph, (wall,), alpha=alpha, epsilon=epsilon,
+                               horizon=2, lambda_stage=1.0, lambda_terminal=3.0)
+
+
+@pytest.mark.parametrize("alpha", [0.05, 0.2])
+def test_optigmm_iterates_are_feasible_and_monotone(alpha):
+    problem = wall_problem(alpha)
+    result = solve_optigmm(problem)
+    assert result.status == "converged", result.status
+    assert result.max_cvar_violation == 0.0
+    history = result.objective_history[result.phase_one_iterations:]
+    assert all(b <= a + 1e-9 * abs(a) for a, b in zip(history, history[1:], strict=False))
+    assert max(result.max_cvar_history[result.phase_one_iterations:]) <= FEASIBILITY_TOL
+    for omega in result.planned_weights:
+        assert omega.sum() == pytest.approx(1.0, abs=1e-9)
+        assert omega.min() >= 0.0
+    # At least one CVaR constraint binds, so the test exercises the linearisation.
+    assert np.max(problem.cvar(result.flows)) > -1e-4
+
+
+def test_optigmm_answer_is_a_kkt_point():
+    problem = wall_problem(0.05)
+    result = solve_optigmm(problem, eta=1e-8, objective_tol=0.0, max_iterations=400)
+    kkt = kkt_residual(problem, result.flows, active_tol=1e-6, zero_tol=1e-8)
+    assert kkt["stationarity"] < 1e-5, kkt
+    assert kkt["marginal_error"] < 1e-9
+    assert kkt["max_cvar_violation"] == 0.0
+
+
+def test_smaller_alpha_keeps_the_swarm_farther_from_the_wall():
+    distances = []
+    for alpha in (0.3, 0.1, 0.03):
+        problem = wall_problem(alpha)
+        result = solve_optigmm(problem)
+        assert result.max_cvar_violation == 0.0
+        nxt = [problem.step_mixture(result.flows, p) for p in (1, 2)]
+        sd = [float(g.weights @ union_signed_distance(g.means, problem.obstacles)) for g in nxt]
+        distances.append(min(sd))
+    assert distances[0] < distances[1] < distances[2]
+
+
+def test_an_infeasible_start_goes_through_phase_one():
+    problem = wall_problem(0.05, offset=6.0)  # the swarm starts too close to the wall
+    start = stay_flows(problem.flows, problem.gcs)
+    assert problem.max_cvar_violation(start) > 0
+    result = solve_optigmm(problem)
+    assert result.phase_one_iterations >= 1
+    assert result.max_cvar_violation == 0.0
+    assert result.status == "converged"
+
+
+def test_no_feasible_point_is_relaxed_and_counted_not_raised():
+    # epsilon far below zero: every GC would have to be metres away from the wall's tail
+    problem = wall_problem(0.05, epsilon=-30.0)
+    result = solve_optigmm(problem)
+    assert result.status == "relaxed"
+    assert result.failures >= 1
+    assert result.max_cvar_violation > 0
+    np.testing.assert_allclose(result.planned_weights[0].sum(), 1.0)
+
+
+# ------------------------------------------------------------------------------ EstGMM
+
+def test_est_gmm_with_synthetic_outliers():
+    gcs = GCSet(grid_means((0, 40, 0, 40), 10.0), np.broadcast_to(np.eye(2) * 16, (16, 2, 2)),
+                10.0, 0.0, np.zeros((0, 2)))
+    planned = GaussianMixture([0.5, 0.5], [[15, 15], [25, 25]], np.eye(2) * 4)
+    rng = np.random.default_rng(0)
+    inliers = planned.sample(90, seed=rng)
+    outliers = np.array([[2.0, 38.0]] * 6 + [[38.0, 3.0]] * 4)
+    positions = np.vstack([inliers, outliers])
+    eta = outlier_threshold(planned, 1e-3)
+    out = est_gmm(gcs, positions, planned, eta)
+    flagged = out.outliers
+    assert flagged[90:].all()
+    np.testing.assert_array_equal(flagged, planned.pdf(positions) < eta)
+    # Each outlier goes to the GC of highest density at its position (brute force).
+    best = [int(np.argmax([np.exp(-0.5 * np.sum((p - m) ** 2) / 16) for m in gcs.means]))
+            for p in positions[flagged]]
+    assert set(out.outlier_gcs) == set(best)
+    n_out = flagged.sum()
+    for gc in set(best):
+        idx = np.nonzero(np.all(out.gmm.means == gcs.means[gc], axis=1))[0]
+        assert out.gmm.weights[idx].sum() == pytest.approx(best.count(gc) / 100)
+    inlier_part = [np.nonzero(np.all(out.gmm.means == m, axis=1))[0][0] for m in planned.means]
+    np.testing.assert_allclose(out.gmm.weights[inlier_part], 0.5 * (100 - n_out) / 100)
+
+
+def test_em_initial_gmm_of_the_start_positions():
+    s = load_scenario("scenario1", robots=400)
+    gmm = initial_gmm(s.start_positions, seed=0)
+    assert 2 <= gmm.n_components <= 8
+    assert gmm.pdf(s.start_positions).min() > 0
