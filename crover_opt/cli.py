@@ -94,6 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
     cross.add_argument("--states", type=_positive_int, default=3, metavar="K")
     cross.add_argument("--starts", type=_positive_int, default=8, metavar="M")
     cross.add_argument("--seed", type=_nonnegative_int, metavar="S")
+    cross.add_argument("--alpha", type=_float, metavar="A")
+    cross.add_argument("--kappa", type=_float, metavar="K")
     cross.add_argument("--json", action="store_true")
     cross.add_argument("--dump", type=Path, metavar="DIR")
 
@@ -140,10 +142,85 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_crosscheck(args) -> int:
+    import json
+
+    import numpy as np
+    from tqdm import tqdm
+
+    from .macro.crosscheck import solve_ipopt
+    from .macro.planner import macro_rollout
     from .scenario import load_scenario
 
-    load_scenario(args.scenario, robots=args.robots, seed=args.seed)
-    raise NotImplementedYet("crosscheck is not implemented yet")
+    scenario = load_scenario(args.scenario, robots=args.robots, seed=args.seed,
+                             alpha=args.alpha, kappa=args.kappa)
+    for warning in scenario.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    if args.dump is not None:
+        _check_out_dir(args.dump, force=True)
+    steps = macro_rollout(scenario)
+    picks = np.unique(np.linspace(0, len(steps) - 1, args.states).round().astype(int))
+    all_good = True
+    progress = tqdm(picks, desc="crosscheck", unit="state", file=sys.stderr,
+                    disable=not sys.stderr.isatty())
+    for state, index in enumerate(progress):
+        step = steps[index]
+        opt = step.result
+        ipopt = solve_ipopt(step.problem, starts=args.starts, seed=scenario.swarm.seed + state,
+                            optigmm_flows=opt.flows)
+        feasible = ipopt.flows is not None
+        gap = (opt.objective - ipopt.objective) / max(1.0, abs(ipopt.objective)) \
+            if feasible else None
+        cvar = step.problem.cvar(opt.flows)
+        record = {
+            "state": state,
+            "macro_step": int(index),
+            "n_flow_vars": int(step.problem.flows.n_flows),
+            "optigmm": {"objective": opt.objective,
+                        "max_cvar_violation": opt.max_cvar_violation,
+                        "iterations": opt.iterations, "time_s": opt.time_s,
+                        "status": opt.status},
+            "ipopt": {"objective": ipopt.objective if feasible else None,
+                      "max_cvar_violation": ipopt.max_cvar_violation if feasible else None,
+                      "starts": ipopt.starts, "feasible_starts": ipopt.feasible_starts,
+                      "time_s": ipopt.time_s},
+            "relative_gap": gap,
+            "active_cvar_rows": int(np.sum(cvar >= step.problem.epsilon - 1e-6)),
+        }
+        all_good &= opt.max_cvar_violation == 0.0 and (gap is None or gap <= 0.01)
+        if args.json:
+            print(json.dumps(record), flush=True)
+        else:
+            gap_text = "n/a" if gap is None else f"{gap:+.2e}"
+            print(f"state {state} (macro step {index}): {record['n_flow_vars']} flows, "
+                  f"OptiGMM {opt.objective:.6g} in {opt.iterations} it / {opt.time_s:.3f} s, "
+                  f"Ipopt {record['ipopt']['objective']} ({ipopt.feasible_starts}/"
+                  f"{ipopt.starts} feasible, {ipopt.time_s:.1f} s), gap {gap_text}, "
+                  f"max CVaR violation {opt.max_cvar_violation:g}", flush=True)
+        if args.dump is not None:
+            _dump_state(args.dump / f"state_{state}.npz", step, scenario)
+    return EXIT_OK if all_good else EXIT_TASK_FAILED
+
+
+def _dump_state(path: Path, step, scenario) -> None:
+    """The GCs in play and OptiGMM's planned weights, for independent checkers."""
+    import numpy as np
+
+    from .sim.record import atomic_savez
+
+    problem = step.problem
+    in_play = np.unique(np.concatenate(problem.flows.layer_gcs))
+    weights = np.zeros((problem.horizon, len(in_play)))
+    for p, (ids, omega) in enumerate(zip(problem.flows.layer_gcs,
+                                         step.result.planned_weights, strict=True)):
+        weights[p, np.searchsorted(in_play, ids)] = omega
+    vertices = [o.vertices for o in scenario.convex_obstacles]
+    atomic_savez(path, gc_means=problem.gcs.means[in_play],
+                 gc_covs=problem.gcs.covariances[in_play], planned_weights=weights,
+                 alpha=problem.alpha, epsilon=problem.epsilon,
+                 obstacle_vertices=np.concatenate(vertices) if vertices else np.zeros((0, 2)),
+                 obstacle_sizes=np.array([len(v) for v in vertices], dtype=int),
+                 source_weights=step.state.weights, source_means=step.state.means,
+                 source_covs=step.state.covariances)
 
 
 def _cmd_reproduce(_args) -> int:

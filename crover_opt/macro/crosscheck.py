@@ -186,7 +186,7 @@ def brute_force_edges(problem: MacroProblem, *, samples: int = 4001) -> tuple[fl
     eye = np.eye(n)
 
     def feasible(points: np.ndarray) -> np.ndarray:
-        return np.array([problem.max_cvar_violation(p) <= 0.0 for p in points])
+        return np.all(problem.cvar_many(points) <= problem.epsilon, axis=1)
 
     best_obj, best = np.inf, None
     t = np.linspace(0.0, 1.0, samples)

@@ -121,6 +121,21 @@ class MacroProblem:
         # std, which its gradient entry (eq. 25) needs.
         return _risk_core(self.row_weights(flows), self.risk_means, self.risk_stds, self.alpha)
 
+    def cvar_many(self, flow_matrix: np.ndarray) -> np.ndarray:
+        """Exact CVaR of every row at many flow vectors at once, ``(n_points, h * N_o)``."""
+        points = np.clip(np.atleast_2d(flow_matrix), 0.0, None)
+        n_pts, k = len(points), self.risk_means.shape[1]
+        if self.n_rows == 0:
+            return np.zeros((n_pts, 0))
+        w = np.zeros((n_pts, self.n_rows, k))
+        n_o = self.n_obstacles
+        for p, m in enumerate(self.flows.weight_maps):
+            omega = (m @ points.T).T  # (n_pts, N_p)
+            w[:, p * n_o:(p + 1) * n_o, :omega.shape[1]] = omega[:, None, :]
+        mu = np.broadcast_to(self.risk_means, w.shape).reshape(-1, k)
+        sd = np.broadcast_to(self.risk_stds, w.shape).reshape(-1, k)
+        return _risk_core(w.reshape(-1, k), mu, sd, self.alpha).cvar.reshape(n_pts, self.n_rows)
+
     def cvar(self, flows: np.ndarray) -> np.ndarray:
         """Exact CVaR of every (step, obstacle), ``(h, N_o)``."""
         return self.risk(flows).cvar.reshape(self.horizon, self.n_obstacles)

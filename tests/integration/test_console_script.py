@@ -43,7 +43,7 @@ def test_usage_error_exit_2():
     assert proc.stderr.startswith("error: ") and len(proc.stderr.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("command", [["reproduce", "--quick"], ["crosscheck", "scenario1"]])
+@pytest.mark.parametrize("command", [["reproduce", "--quick"]])
 def test_unimplemented_commands_say_so(command, tmp_path):
     proc = run(*command, cwd=tmp_path)
     assert proc.returncode == 1

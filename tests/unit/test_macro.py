@@ -37,7 +37,7 @@ def eq21_objective(sigma, a):
     s11, s22, s12 = sigma
     det = s11 * s22 - s12**2
     if det <= 0:
-        return np.inf
+        return 1e30  # outside the PSD cone (finite, so finite differences stay finite)
     return a[0, 0] * s11 + a[1, 1] * s22 + 2 * a[0, 1] * s12 - np.log(det)
 
 
@@ -330,3 +330,12 @@ def test_em_initial_gmm_of_the_start_positions():
     gmm = initial_gmm(s.start_positions, seed=0)
     assert 2 <= gmm.n_components <= 8
     assert gmm.pdf(s.start_positions).min() > 0
+
+
+def test_cvar_many_matches_single_evaluations():
+    problem = wall_problem(0.05)
+    rng = np.random.default_rng(1)
+    points = rng.dirichlet(np.ones(problem.flows.n_flows), size=7)
+    many = problem.cvar_many(points)
+    for i, f in enumerate(points):
+        np.testing.assert_allclose(many[i], problem.cvar(f).ravel(), rtol=1e-13, atol=1e-13)

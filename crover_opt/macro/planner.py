@@ -1,0 +1,86 @@
+"""The macroscopic stage as one object: C and its graph once per map, (P) + OptiGMM per step."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..gmm import GaussianMixture
+from .discretization import GCSet, gc_set_for_scenario
+from .estimation import initial_gmm
+from .optigmm import MacroProblem, OptiGMMResult, problem_for_scenario, solve_optigmm
+from .transport import TransportGraph, build_transport_graph, macro_step_duration, \
+    transport_radius
+
+__all__ = ["MacroPlanner", "MacroStep", "macro_rollout"]
+
+
+@dataclass(frozen=True, eq=False)
+class MacroStep:
+    """One planning step: the state it started from, problem (P) and OptiGMM's answer."""
+
+    index: int
+    state: GaussianMixture
+    problem: MacroProblem
+    result: OptiGMMResult
+
+
+class MacroPlanner:
+    """Risk-aware discretisation and transport graph of a scenario, then OptiGMM per step.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    kappa : override of the scenario's kappa (eq. 21)
+    solver : QP solver of OptiGMM (``clarabel`` or ``osqp``)
+    """
+
+    def __init__(self, scenario, *, kappa: float | None = None, solver: str = "clarabel"):
+        self.scenario = scenario
+        self.solver = solver
+        self.gcs: GCSet = gc_set_for_scenario(scenario, kappa=kappa)
+        self.radius = transport_radius(scenario.planner, scenario.swarm.robot)
+        self.step_duration = macro_step_duration(scenario.planner, scenario.swarm.robot)
+        self.graph: TransportGraph = build_transport_graph(
+            self.gcs, scenario.swarm.target, self.radius, scenario.convex_obstacles)
+
+    def plan(self, state: GaussianMixture, *, initial_flows=None) -> tuple[MacroProblem,
+                                                                           OptiGMMResult]:
+        p = self.scenario.planner
+        problem = problem_for_scenario(state, self.graph, self.scenario)
+        result = solve_optigmm(problem, tau=p.tau, gamma=p.gamma, eta=p.eta,
+                               max_iterations=p.max_iterations, solver=self.solver,
+                               initial_flows=initial_flows)
+        return problem, result
+
+    def next_state(self, result: OptiGMMResult) -> GaussianMixture:
+        """The planned mixture of the next step with negligible components folded in."""
+        return result.next_gmm.merged_small(self.scenario.planner.min_component_weight)
+
+    def at_target(self, state: GaussianMixture) -> bool:
+        """Whether every component's mean lies within the target's arrival region."""
+        target = self.scenario.swarm.target
+        maha = target.mahalanobis(state.means).min(axis=1)
+        return bool(np.all(maha <= self.scenario.swarm.reach_mahalanobis))
+
+
+def macro_rollout(scenario, *, max_steps: int = 60, planner: MacroPlanner | None = None,
+                  positions=None) -> list[MacroStep]:
+    """Run the macroscopic stage alone, each plan taken as the next state (perfect tracking).
+
+    Starts from the EM mixture of the robots' start positions (Alg. 3, line 2) and stops when
+    the planned mixture lies in the target area or after ``max_steps``.  These are the swarm
+    states that ``crover crosscheck`` samples.
+    """
+    planner = planner or MacroPlanner(scenario)
+    x0 = scenario.start_positions if positions is None else positions
+    state = initial_gmm(x0, seed=scenario.swarm.seed)
+    steps = []
+    for k in range(max_steps):
+        problem, result = planner.plan(state)
+        steps.append(MacroStep(k, state, problem, result))
+        state = planner.next_state(result)
+        if planner.at_target(state):
+            break
+    return steps
