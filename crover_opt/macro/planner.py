@@ -10,8 +10,7 @@ from ..gmm import GaussianMixture
 from .discretization import GCSet, gc_set_for_scenario
 from .estimation import initial_gmm
 from .optigmm import MacroProblem, OptiGMMResult, problem_for_scenario, solve_optigmm
-from .transport import TransportGraph, build_transport_graph, macro_step_duration, \
-    transport_radius
+from .transport import TransportGraph, build_transport_graph, macro_step_duration, transport_radius
 
 __all__ = ["MacroPlanner", "MacroStep", "macro_rollout"]
 
