@@ -49,8 +49,10 @@ __all__ = ["MacroProblem", "OptiGMMResult", "build_macro_problem", "solve_optigm
 
 # A CVaR above epsilon by less than this (metres) counts as satisfied.
 FEASIBILITY_TOL = 1e-8
-# Keep this much of the CVaR margin unused by a QP step, absorbing QP solver error.
-ROW_MARGIN = 1e-9
+# Keep this much (metres) of each CVaR margin unused by a QP step, absorbing QP solver error.
+ROW_MARGIN = 1e-6
+# Phase one aims this far (metres) inside the CVaR bound and stops once ROW_MARGIN inside.
+PHASE_ONE_MARGIN = 2e-6
 # Penalty of the slacks when the problem has no feasible point (normalised cost units).
 ELASTIC_PENALTY = 1e3
 # Clarabel's gap and feasibility tolerances for the QP (28).
@@ -328,8 +330,7 @@ class _SubproblemQP:
         if solver == "osqp":
             from pydrake.solvers import OsqpSolver as _Osqp
             sid = _Osqp.id()
-            for key, value in (("eps_abs", 1e-9), ("eps_rel", 1e-9), ("max_iter", 40000),
-                               ("polish", 1)):
+            for key, value in (("eps_abs", 1e-9), ("eps_rel", 1e-9), ("max_iter", 40000)):
                 self.options.SetOption(sid, key, value)
 
     def _normalised_cost(self) -> np.ndarray:
@@ -355,10 +356,16 @@ class _SubproblemQP:
                 a[rows, lo:hi] = risk.grad[rows, :hi - lo]
             a[:, n_w:] = -np.eye(n_r)
             margin = problem.epsilon - risk.cvar
-            # A feasible iterate keeps d = 0 feasible; ROW_MARGIN absorbs QP error.
-            ub = np.where(margin > ROW_MARGIN, margin - ROW_MARGIN, np.minimum(margin, 0.0))
-            if mode == "optimality":
-                ub = np.maximum(ub, 0.0) if np.all(margin >= -FEASIBILITY_TOL) else ub
+            if mode == "phase_one":
+                # Aim strictly inside: phase one hands over an iterate with CVaR at most
+                # epsilon - PHASE_ONE_MARGIN, so the optimality QPs start feasible.
+                ub = margin - PHASE_ONE_MARGIN
+            else:
+                # Leave ROW_MARGIN of every CVaR margin unused, which absorbs the QP's
+                # feasibility error (about 1e-11 in omega times gradients of up to 1e3 m),
+                # while d = 0 stays feasible for a feasible iterate.
+                ub = np.where(margin >= 2 * ROW_MARGIN, margin - ROW_MARGIN,
+                              np.where(margin > 0, 0.5 * margin, margin))
             self.rows.evaluator().UpdateCoefficients(a, np.full(n_r, -np.inf), ub)
             if mode == "optimality":
                 self.s_bounds.evaluator().set_bounds(np.zeros(n_r), np.zeros(n_r))
@@ -370,7 +377,10 @@ class _SubproblemQP:
         c = self._normalised_cost()
         self.cost_d.evaluator().UpdateCoefficients(np.zeros_like(c) if mode == "phase_one"
                                                    else c, 0.0)
-        result = self.solver.Solve(self.prog, None, self.options)
+        try:
+            result = self.solver.Solve(self.prog, None, self.options)
+        except RuntimeError:  # a solver that throws is a failed subproblem, not a crash
+            return None
         if not result.is_success():
             return None
         d = result.GetSolution(self.d)
@@ -429,7 +439,7 @@ def solve_optigmm(problem: MacroProblem, *, tau: float = 1e-2, gamma: float = 1.
         if mode == "phase_one":
             phase_one_iterations += 1
             f_hat, risk = f_new, risk_new
-            if violation_new <= FEASIBILITY_TOL:
+            if np.max(risk_new.cvar) <= problem.epsilon - ROW_MARGIN:
                 mode = "optimality"
                 best_feasible = f_hat
             elif step < eta or phase_one_iterations >= max_phase_one:
