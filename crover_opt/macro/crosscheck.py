@@ -31,10 +31,10 @@ from .optigmm import MacroProblem, stay_flows
 __all__ = ["IpoptResult", "solve_ipopt", "brute_force_edges", "FEASIBLE_TOL"]
 
 # An Ipopt answer counts as feasible when its exact CVaR excess (metres) and marginal error
-# are below this.  Ipopt relaxes bounds by 1e-8 internally (bound_relax_factor; turning it
-# off made it 40x slower here) and its answer is then clipped to F >= 0, which moves the
-# marginals by up to 1e-8 per flow.
-FEASIBLE_TOL = 1e-6
+# are below this.  Its answer is clipped to F >= 0 first; Ipopt's bound relaxation is set to
+# 1e-12 (default 1e-8: clipping flows of -1e-8 moved CVaR by up to 7e-5 m through gradients
+# of 1e3; turning relaxation off entirely made Ipopt 40x slower here).
+FEASIBLE_TOL = 1e-7
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,7 +132,7 @@ def solve_ipopt(problem: MacroProblem, *, starts: int | list = 8, seed: int = 0,
     solver = ca.nlpsol("exact_P", "ipopt", nlp, {
         "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
         "ipopt.tol": tol, "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": max_iter,
-        "ipopt.acceptable_tol": 1e-8,
+        "ipopt.acceptable_tol": 1e-8, "ipopt.bound_relax_factor": 1e-12,
     })
     start_list = starts if isinstance(starts, list) else default_starts(
         problem, int(starts), seed=seed, optigmm_flows=optigmm_flows)

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..gmm import GaussianMixture
 from .discretization import GCSet, gc_set_for_scenario
-from .estimation import initial_gmm
+from .estimation import EstGMMResult, est_gmm, initial_gmm, outlier_threshold
 from .optigmm import MacroProblem, OptiGMMResult, problem_for_scenario, solve_optigmm
 from .transport import TransportGraph, build_transport_graph, macro_step_duration, transport_radius
 
@@ -52,6 +52,18 @@ class MacroPlanner:
                                max_iterations=p.max_iterations, solver=self.solver,
                                initial_flows=initial_flows)
         return problem, result
+
+    def estimate(self, positions, planned: GaussianMixture) -> EstGMMResult:
+        """EstGMM (Alg. 1) with outlier GCs lighter than ``min_component_weight`` folded in.
+
+        One stray robot of a thousand is a GC of weight 0.001; planning it as a component of
+        its own would make t_p grow with N_r, against the paper's central claim.  Clusters
+        of outliers at least ``min_component_weight`` heavy stay components of their own.
+        """
+        eta = outlier_threshold(planned, self.scenario.planner.outlier_threshold)
+        est = est_gmm(self.gcs, positions, planned, eta)
+        merged = est.gmm.merged_small(self.scenario.planner.min_component_weight)
+        return EstGMMResult(merged, est.outliers, est.outlier_gcs)
 
     def next_state(self, result: OptiGMMResult) -> GaussianMixture:
         """The planned mixture of the next step with negligible components folded in."""
