@@ -45,7 +45,7 @@ from .flow import FlowPaths, flow_paths
 from .transport import TransportGraph
 
 __all__ = ["MacroProblem", "OptiGMMResult", "build_macro_problem", "solve_optigmm",
-           "stay_flows", "kkt_residual"]
+           "stay_flows", "shifted_flows", "kkt_residual"]
 
 # A CVaR above epsilon by less than this (metres) counts as satisfied.
 FEASIBILITY_TOL = 1e-8
@@ -234,6 +234,59 @@ def stay_flows(flows: FlowPaths, gcs: GCSet) -> np.ndarray:
     return out
 
 
+def shifted_flows(flows: FlowPaths, gcs: GCSet, previous_flows: FlowPaths,
+                  previous_solution: np.ndarray) -> tuple[np.ndarray, int]:
+    """A warm start from the previous macro step's plan, shifted one step.
+
+    A source component that is a GC of the previous plan's step k+1 continues along that
+    plan: its weight follows the previous plan's conditional distribution of the GCs at
+    steps k+2..k+h, repeats the last one, then splits over the targets in proportion to
+    their weights.  Other components (outliers, or a continuation missing from the new
+    paths) use :func:`stay_flows`.  Both marginals hold by construction.
+
+    Returns the flows and the number of source components that were continued.
+    """
+    stay = stay_flows(flows, gcs)
+    paths = flows.paths
+    h = flows.horizon
+    index = {tuple(p): f for f, p in enumerate(paths.tolist())}
+    gc_of_mean = {tuple(m): g for g, m in enumerate(gcs.means.tolist())}
+    prev = previous_flows.paths
+    mass: dict[int, dict[tuple, float]] = {}
+    for path, value in zip(prev.tolist(), previous_solution, strict=True):
+        if value > 0:
+            rest = tuple(path[2:h + 1]) + (path[h],)  # steps k+2..k+h, then repeat the last
+            mass.setdefault(path[1], {}).setdefault(rest, 0.0)
+            mass[path[1]][rest] += value
+    out = np.zeros(flows.n_flows)
+    continued = 0
+    target_w = flows.target.weights
+    for i, w in enumerate(flows.source.weights):
+        a = gc_of_mean.get(tuple(flows.source.means[i].tolist()), -1)
+        plan = mass.get(a)
+        part = {}
+        if plan:
+            total = sum(plan.values())
+            for rest, m in plan.items():
+                for n, wt in enumerate(target_w):
+                    f = index.get((i, *rest, n))
+                    if f is None:
+                        part = {}
+                        break
+                    part[f] = part.get(f, 0.0) + w * m / total * wt
+                else:
+                    continue
+                break
+        if part:
+            continued += 1
+            for f, value in part.items():
+                out[f] += value
+        else:
+            mine = paths[:, 0] == i
+            out[mine] += stay[mine]
+    return out, continued
+
+
 @dataclass(frozen=True, eq=False)
 class OptiGMMResult:
     """The outcome of :func:`solve_optigmm`.
@@ -388,9 +441,17 @@ class _SubproblemQP:
         return d, s
 
 
+def _start_excess(problem: MacroProblem, flows: np.ndarray) -> float:
+    """``max CVaR - (epsilon - ROW_MARGIN)``: positive when a start needs phase one."""
+    if problem.n_rows == 0:
+        return -np.inf
+    return float(np.max(problem.risk(flows).cvar) - (problem.epsilon - ROW_MARGIN))
+
+
 def solve_optigmm(problem: MacroProblem, *, tau: float = 1e-2, gamma: float = 1.0,
                   eta: float = 1e-3, max_iterations: int = 50, solver: str = "clarabel",
                   initial_flows: np.ndarray | None = None,
+                  warm_start: tuple[FlowPaths, np.ndarray] | None = None,
                   max_phase_one: int = 50, objective_tol: float = 1e-9) -> OptiGMMResult:
     """OptiGMM (Alg. 2) on problem (P); never raises for an infeasible or failed QP.
 
@@ -401,17 +462,32 @@ def solve_optigmm(problem: MacroProblem, *, tau: float = 1e-2, gamma: float = 1.
     eta : stop when ``||F* - F_hat||_2 < eta`` (Alg. 2) ...
     objective_tol : ... or when an optimality step lowers the objective by less than this
         fraction of the flow-cost range
-    initial_flows : a starting flow vector satisfying the marginals (default:
-        :func:`stay_flows`); it need not satisfy the CVaR constraints
+    initial_flows : a starting flow vector satisfying the marginals; it need not satisfy
+        the CVaR constraints.  Default: the warm start if it is feasible, else the stay
+        flows if they are, else whichever of the two violates less (then phase one).
+    warm_start : ``(flows, solution)`` of the previous macro step, see
+        :func:`shifted_flows`
     """
     start_time = time.perf_counter()
     flows = problem.flows
-    f_hat = stay_flows(flows, problem.gcs) if initial_flows is None else \
-        np.clip(np.asarray(initial_flows, dtype=float), 0.0, None)
+    if initial_flows is not None:
+        f_hat, start = np.clip(np.asarray(initial_flows, dtype=float), 0.0, None), "given"
+    else:
+        candidates = []
+        if warm_start is not None:
+            candidates.append((shifted_flows(flows, problem.gcs, *warm_start)[0], "warm"))
+        candidates.append((stay_flows(flows, problem.gcs), "stay"))
+        scored = [(_start_excess(problem, f), order, f, name)
+                  for order, (f, name) in enumerate(candidates)]
+        feasible = [c for c in scored if c[0] <= 0.0]
+        # The first feasible candidate (warm before stay), else the least violating one.
+        _, _, f_hat, start = (min(feasible, key=lambda c: c[1]) if feasible
+                              else min(scored, key=lambda c: c[0]))
     qp = _SubproblemQP(problem, tau, solver)
     risk = problem.risk(f_hat)
-    violation = problem.max_cvar_violation(f_hat)
-    mode = "optimality" if violation <= FEASIBILITY_TOL else "phase_one"
+    # The optimality QPs need ROW_MARGIN of room in every CVaR row; a start with less goes
+    # through phase one first.
+    mode = "optimality" if _start_excess(problem, f_hat) <= 0.0 else "phase_one"
     objective_history = [problem.objective(f_hat)]
     cvar_history = [float(np.max(risk.cvar)) if problem.n_rows else -np.inf]
     step_history: list[float] = []
@@ -486,6 +562,7 @@ def solve_optigmm(problem: MacroProblem, *, tau: float = 1e-2, gamma: float = 1.
         solver=solver, failures=failures, next_gmm=problem.step_mixture(final, 1),
         planned_weights=tuple(omega),
         extra={"n_flows": flows.n_flows, "n_rows": problem.n_rows, "stop": stop_reason,
+               "start": start,
                "layer_sizes": problem.layer_sizes})
 
 

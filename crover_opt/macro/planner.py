@@ -43,15 +43,23 @@ class MacroPlanner:
         self.step_duration = macro_step_duration(scenario.planner, scenario.swarm.robot)
         self.graph: TransportGraph = build_transport_graph(
             self.gcs, scenario.swarm.target, self.radius, scenario.convex_obstacles)
+        self._previous: tuple | None = None
 
-    def plan(self, state: GaussianMixture, *, initial_flows=None) -> tuple[MacroProblem,
-                                                                           OptiGMMResult]:
+    def plan(self, state: GaussianMixture, *, initial_flows=None, warm: bool = True
+             ) -> tuple[MacroProblem, OptiGMMResult]:
+        """(P) at ``state`` solved by OptiGMM, warm-started from the previous call's plan."""
         p = self.scenario.planner
         problem = problem_for_scenario(state, self.graph, self.scenario)
         result = solve_optigmm(problem, tau=p.tau, gamma=p.gamma, eta=p.eta,
                                max_iterations=p.max_iterations, solver=self.solver,
-                               initial_flows=initial_flows)
+                               initial_flows=initial_flows,
+                               warm_start=self._previous if warm else None)
+        self._previous = (problem.flows, result.flows)
         return problem, result
+
+    def reset(self) -> None:
+        """Forget the previous plan (the next call starts from the stay flows)."""
+        self._previous = None
 
     def estimate(self, positions, planned: GaussianMixture) -> EstGMMResult:
         """EstGMM (Alg. 1) with outlier GCs lighter than ``min_component_weight`` folded in.

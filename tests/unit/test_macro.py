@@ -339,3 +339,29 @@ def test_cvar_many_matches_single_evaluations():
     many = problem.cvar_many(points)
     for i, f in enumerate(points):
         np.testing.assert_allclose(many[i], problem.cvar(f).ravel(), rtol=1e-13, atol=1e-13)
+
+
+def test_warm_start_continues_the_previous_plan():
+    from crover_opt.macro.optigmm import shifted_flows
+    from crover_opt.macro.planner import MacroPlanner
+
+    s = load_scenario("scenario2")
+    planner = MacroPlanner(s)
+    state = s.swarm.initial
+    problem, result = planner.plan(state)
+    nxt = planner.next_state(result)
+    new_problem, new_result = planner.plan(nxt)
+    warm, continued = shifted_flows(new_problem.flows, planner.gcs, problem.flows, result.flows)
+    a_marg, b_marg = new_problem.flows.marginal_constraints()
+    np.testing.assert_allclose(a_marg @ warm, b_marg, atol=1e-12)
+    assert warm.min() >= 0
+    assert continued == nxt.n_components  # every component is a GC of the previous plan
+    assert new_result.extra["start"] == "warm"
+    # Every planned GC is a GC of C, and none is a removed grid point.
+    for p in (1, 2):
+        planned = new_problem.step_mixture(new_result.flows, p)
+        in_c = (planned.means[:, None, :] == planner.gcs.means[None]).all(axis=2).any(axis=1)
+        assert in_c.all()
+        if len(planner.gcs.removed):
+            removed = (planned.means[:, None, :] == planner.gcs.removed[None]).all(axis=2)
+            assert not removed.any()
