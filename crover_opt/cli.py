@@ -138,7 +138,9 @@ def _cmd_run(args) -> int:
     for warning in scenario.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     _check_out_dir(args.out, args.force)
-    raise NotImplementedYet("the planner is not implemented yet")
+    raise NotImplementedYet("the planner is not implemented yet: the macroscopic stage "
+                            "works (see crover crosscheck), the microscopic controller and "
+                            "the closed loop do not exist yet")
 
 
 def _cmd_crosscheck(args) -> int:

@@ -11,7 +11,8 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Ellipse  # noqa: E402
 from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
 
-__all__ = ["draw_obstacles", "draw_gmm", "draw_scenario", "plot_scenario"]
+__all__ = ["draw_obstacles", "draw_gmm", "draw_scenario", "plot_scenario",
+           "plot_macro_rollout"]
 
 
 def draw_obstacles(ax, obstacles, *, show_pieces: bool = False) -> None:
@@ -64,4 +65,28 @@ def plot_scenario(scenario, path) -> None:
     draw_scenario(ax, scenario)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_macro_rollout(scenario, steps, path, *, every: int = 2) -> None:
+    """The states of a macro rollout (``macro.planner.macro_rollout``) drawn on the map,
+    every ``every``-th one, coloured by time, with the path of the mixture's mean."""
+    fig, ax = plt.subplots(figsize=(7, 5.6))
+    draw_obstacles(ax, scenario.obstacles)
+    cmap = plt.get_cmap("viridis")
+    shown = steps[::every]
+    for i, step in enumerate(shown):
+        draw_gmm(ax, step.state, color=cmap(i / max(1, len(shown) - 1)), n_std=1.0, alpha=0.35)
+    draw_gmm(ax, scenario.swarm.target, color="tab:red", n_std=1.0, alpha=0.15)
+    centre = np.array([s.state.weights @ s.state.means for s in steps])
+    ax.plot(centre[:, 0], centre[:, 1], "k--", linewidth=0.8, label="mixture mean")
+    xmin, xmax, ymin, ymax = scenario.workspace.bounds
+    ax.set_xlim(xmin, xmax)
+    ax.set_ylim(ymin, ymax)
+    ax.set_aspect("equal")
+    ax.set_title(f"{scenario.name}: planned GMMs, {len(steps)} macro steps "
+                 f"(alpha={scenario.planner.alpha}, kappa={scenario.planner.kappa})")
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -143,7 +143,8 @@ def test_non_empty_out_dir_is_refused(write_scenario, tmp_path, capsys):
 def test_valid_scenario_reaches_the_planner_stub(write_scenario, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["run", str(write_scenario(base_scenario())), "--out", str(out)]) == 1
-    assert capsys.readouterr().err.strip() == "error: the planner is not implemented yet"
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: the planner is not implemented yet") and "\n" not in err
     assert not out.exists()
 
 
