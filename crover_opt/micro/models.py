@@ -1,0 +1,201 @@
+"""Robot models for the microscopic stage (section IV-C), as CasADi functions.
+
+Each model is built by a small function returning a :class:`RobotModel` (acados style):
+named states and inputs with units and limits, the continuous dynamics ``xdot = f(x, u)``,
+its RK4 discretisation over the controller step and the Jacobians of that step (for the
+linearised QP of the DMPC).  The planar position is always ``x[0:2]``.
+
+* ``differential_drive``: ``(x, y, theta)``, inputs ``(v, omega)``;
+* ``ackermann``: the kinematic bicycle about the rear axle, ``(x, y, theta, delta)``, inputs
+  ``(v, delta_rate)``, wheelbase ``L``: ``theta' = v tan(delta) / L``;
+* ``quadrotor``: translational rigid-body dynamics with attitude, ``(p, v, phi, theta,
+  psi)``, inputs collective thrust ``T`` and body rates ``(p, q, r)``:
+  ``v' = R(phi, theta, psi) [0, 0, T] / m - [0, 0, g]``, Euler rates from body rates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["RobotModel", "differential_drive", "ackermann", "quadrotor", "model_for_robot"]
+
+
+@dataclass(frozen=True, eq=False)
+class RobotModel:
+    """A robot's kinematics, discretised for a controller step ``dt``.
+
+    Attributes
+    ----------
+    name : model name
+    state_names, state_units, input_names, input_units : tuples of str
+    input_lower, input_upper : (n_u,) arrays, the input box
+    state_lower, state_upper : (n_x,) arrays (``-inf``/``inf`` where unbounded)
+    dynamics : casadi.Function ``(x, u) -> xdot``
+    step : casadi.Function ``(x, u) -> x_next`` (RK4 with ``substeps`` substeps over ``dt``)
+    step_jacobians : casadi.Function ``(x, u) -> (A, B)`` of ``step``
+    dt : float, seconds
+    radius, v_max : footprint radius (m) and planar speed bound (m/s)
+    """
+
+    name: str
+    state_names: tuple
+    state_units: tuple
+    input_names: tuple
+    input_units: tuple
+    input_lower: np.ndarray
+    input_upper: np.ndarray
+    state_lower: np.ndarray
+    state_upper: np.ndarray
+    dynamics: object
+    step: object
+    step_jacobians: object
+    dt: float
+    radius: float
+    v_max: float
+    params: dict
+
+    @property
+    def n_x(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def n_u(self) -> int:
+        return len(self.input_names)
+
+    def initial_state(self, position, heading: float = 0.0) -> np.ndarray:
+        """A state at rest at ``position`` (quadrotor: hovering at its altitude)."""
+        x = np.zeros(self.n_x)
+        x[0:2] = position
+        if self.name == "quadrotor":
+            x[2] = self.params["altitude"]
+            x[8] = heading
+        else:
+            x[2] = heading
+        return x
+
+    def hover_input(self) -> np.ndarray:
+        """The input that keeps the robot at rest."""
+        u = np.zeros(self.n_u)
+        if self.name == "quadrotor":
+            u[0] = self.params["mass"] * self.params["gravity"]
+        return u
+
+    def simulate(self, x0, inputs) -> np.ndarray:
+        """States after each input of ``inputs`` (``(T, n_u)``), ``(T + 1, n_x)``."""
+        xs = [np.asarray(x0, dtype=float)]
+        for u in np.atleast_2d(inputs):
+            xs.append(np.asarray(self.step(xs[-1], u)).ravel())
+        return np.array(xs)
+
+
+def _discretise(x, u, xdot, dt: float, substeps: int):
+    import casadi as ca
+
+    f = ca.Function("f", [x, u], [xdot])
+    h = dt / substeps
+    xk = x
+    for _ in range(substeps):
+        k1 = f(xk, u)
+        k2 = f(xk + h / 2 * k1, u)
+        k3 = f(xk + h / 2 * k2, u)
+        k4 = f(xk + h * k3, u)
+        xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    step = ca.Function("step", [x, u], [xk], ["x", "u"], ["x_next"])
+    jac = ca.Function("step_jacobians", [x, u], [ca.jacobian(xk, x), ca.jacobian(xk, u)],
+                      ["x", "u"], ["A", "B"])
+    return f, step, jac
+
+
+def differential_drive(*, radius: float, v_max: float, omega_max: float, dt: float = 0.1,
+                       substeps: int = 4, **params) -> RobotModel:
+    """Unicycle kinematics: ``x' = v cos(theta), y' = v sin(theta), theta' = omega``."""
+    import casadi as ca
+
+    x = ca.SX.sym("x", 3)
+    u = ca.SX.sym("u", 2)
+    xdot = ca.vertcat(u[0] * ca.cos(x[2]), u[0] * ca.sin(x[2]), u[1])
+    f, step, jac = _discretise(x, u, xdot, dt, substeps)
+    return RobotModel(
+        name="differential_drive", state_names=("x", "y", "theta"),
+        state_units=("m", "m", "rad"), input_names=("v", "omega"), input_units=("m/s", "rad/s"),
+        input_lower=np.array([-v_max, -omega_max]), input_upper=np.array([v_max, omega_max]),
+        state_lower=np.full(3, -np.inf), state_upper=np.full(3, np.inf),
+        dynamics=f, step=step, step_jacobians=jac, dt=dt, radius=radius, v_max=v_max,
+        params={"omega_max": omega_max, **params})
+
+
+def ackermann(*, radius: float, v_max: float, wheelbase: float, steering_max: float,
+              steering_rate_max: float, dt: float = 0.1, substeps: int = 4,
+              **params) -> RobotModel:
+    """Kinematic bicycle about the rear axle, steering angle as a state."""
+    import casadi as ca
+
+    x = ca.SX.sym("x", 4)
+    u = ca.SX.sym("u", 2)
+    xdot = ca.vertcat(u[0] * ca.cos(x[2]), u[0] * ca.sin(x[2]),
+                      u[0] * ca.tan(x[3]) / wheelbase, u[1])
+    f, step, jac = _discretise(x, u, xdot, dt, substeps)
+    inf = np.inf
+    return RobotModel(
+        name="ackermann", state_names=("x", "y", "theta", "delta"),
+        state_units=("m", "m", "rad", "rad"), input_names=("v", "delta_rate"),
+        input_units=("m/s", "rad/s"),
+        input_lower=np.array([-v_max, -steering_rate_max]),
+        input_upper=np.array([v_max, steering_rate_max]),
+        state_lower=np.array([-inf, -inf, -inf, -steering_max]),
+        state_upper=np.array([inf, inf, inf, steering_max]),
+        dynamics=f, step=step, step_jacobians=jac, dt=dt, radius=radius, v_max=v_max,
+        params={"wheelbase": wheelbase, "steering_max": steering_max,
+                "steering_rate_max": steering_rate_max, **params})
+
+
+def quadrotor(*, radius: float, v_max: float, mass: float, gravity: float, thrust_max: float,
+              tilt_max: float, rate_max: float, altitude: float, dt: float = 0.1,
+              substeps: int = 4, **params) -> RobotModel:
+    """Translational rigid-body dynamics with Z-Y-X Euler attitude, thrust + body rates in."""
+    import casadi as ca
+
+    x = ca.SX.sym("x", 9)
+    u = ca.SX.sym("u", 4)
+    phi, theta, psi = x[6], x[7], x[8]
+    cphi, sphi = ca.cos(phi), ca.sin(phi)
+    cth, sth = ca.cos(theta), ca.sin(theta)
+    cpsi, spsi = ca.cos(psi), ca.sin(psi)
+    # Third column of R = Rz(psi) Ry(theta) Rx(phi): the body z axis in the world frame.
+    body_z = ca.vertcat(cpsi * sth * cphi + spsi * sphi, spsi * sth * cphi - cpsi * sphi,
+                        cth * cphi)
+    accel = body_z * u[0] / mass - ca.vertcat(0, 0, gravity)
+    # Euler angle rates from body rates (p, q, r).
+    rates = ca.vertcat(u[1] + sphi * ca.tan(theta) * u[2] + cphi * ca.tan(theta) * u[3],
+                       cphi * u[2] - sphi * u[3],
+                       (sphi * u[2] + cphi * u[3]) / cth)
+    xdot = ca.vertcat(x[3:6], accel, rates)
+    f, step, jac = _discretise(x, u, xdot, dt, substeps)
+    inf = np.inf
+    return RobotModel(
+        name="quadrotor",
+        state_names=("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi"),
+        state_units=("m", "m", "m", "m/s", "m/s", "m/s", "rad", "rad", "rad"),
+        input_names=("thrust", "p", "q", "r"), input_units=("N", "rad/s", "rad/s", "rad/s"),
+        input_lower=np.array([0.0, -rate_max, -rate_max, -rate_max]),
+        input_upper=np.array([thrust_max, rate_max, rate_max, rate_max]),
+        state_lower=np.array([-inf, -inf, 0.0, -inf, -inf, -inf, -tilt_max, -tilt_max, -inf]),
+        state_upper=np.array([inf, inf, inf, inf, inf, inf, tilt_max, tilt_max, inf]),
+        dynamics=f, step=step, step_jacobians=jac, dt=dt, radius=radius, v_max=v_max,
+        params={"mass": mass, "gravity": gravity, "thrust_max": thrust_max,
+                "tilt_max": tilt_max, "rate_max": rate_max, "altitude": altitude, **params})
+
+
+_BUILDERS = {"differential_drive": differential_drive, "ackermann": ackermann,
+             "quadrotor": quadrotor}
+_SKIP = {"length", "width", "a_max"}
+
+
+def model_for_robot(robot, dt: float = 0.1) -> RobotModel:
+    """The model of a :class:`~crover_opt.scenario.RobotSpec` (a ``models/robots`` file)."""
+    params = {k: v for k, v in robot.params.items() if k not in _SKIP}
+    extra = {k: v for k, v in robot.params.items() if k in _SKIP}
+    return _BUILDERS[robot.model](radius=robot.radius, v_max=robot.v_max, dt=dt, **params,
+                                  **extra)
