@@ -1,0 +1,184 @@
+"""Artificial potential field waypoints, eq. (11) (section IV-C.1).
+
+``x_ref(s + 1) = x_ref(s) - psi * grad U(s)``, ``U = U_att + U_rep``:
+
+* ``U_att`` is the integrated squared error between a Gaussian kernel density estimate of
+  the robots (bandwidth ``h``) and the target mixture ``G`` of the step.  With
+  ``int N(x; a, A) N(x; b, B) dx = N(a; b, A + B)`` it has the closed form
+
+      ISE = (1/N^2) sum_ik N(x_i; x_k, 2 h^2 I)
+            - (2/N) sum_ij w_j N(x_i; mu_j, Sigma_j + h^2 I) + int G^2,
+
+  and its gradient in each robot's position is analytic.  Kernel pairs farther apart than
+  ``cutoff`` bandwidths are dropped (k-d tree), so a step costs O(N) at bounded density.
+  We scale it by N (``U_att = N * ISE``) so that the step size does not depend on N.
+* ``U_rep`` sums ``k (1/d - 1/d0)^2`` over robot-robot clearances
+  ``d = |x_i - x_k| - 2r`` and robot-obstacle clearances ``d = sd - r`` below ``d0``
+  (Khatib's potential: inversely proportional to the distance, zero beyond ``d0``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..geometry import signed_distances
+from ..gmm import GaussianMixture
+
+__all__ = ["APFConfig", "attractive_potential", "attractive_gradient", "repulsive_potential",
+           "repulsive_gradient", "apf_waypoints"]
+
+
+@dataclass(frozen=True)
+class APFConfig:
+    """Settings of the potential field; lengths in metres."""
+
+    bandwidth: float = 1.0          # KDE bandwidth h
+    cutoff: float = 5.0             # kernel pairs beyond cutoff * sqrt(2) h are dropped
+    step: float = 0.5               # psi of eq. (11), relative (see apf_waypoints)
+    max_step: float = 0.5           # longest waypoint move per APF iteration
+    repulsion: float = 1e-3         # k of the robot-robot term
+    obstacle_repulsion: float = 1e-3  # k of the robot-obstacle term
+    influence: float = 0.25         # d0: clearance beyond which repulsion vanishes
+
+
+def _gauss(diff: np.ndarray, var: float) -> np.ndarray:
+    """Isotropic 2-D normal density of offsets ``diff`` (..., 2) with variance ``var``."""
+    return np.exp(-0.5 * np.sum(diff * diff, axis=-1) / var) / (2 * np.pi * var)
+
+
+def _kde_pairs(x: np.ndarray, h: float, cutoff: float):
+    reach = cutoff * np.sqrt(2.0) * h
+    pairs = cKDTree(x).query_pairs(reach, output_type="ndarray")
+    return pairs
+
+
+def attractive_potential(positions, gmm: GaussianMixture, h: float,
+                         cutoff: float = np.inf) -> float:
+    """``N * ISE(KDE of positions, gmm)`` in closed form (the constant ``int G^2`` included)."""
+    x = np.atleast_2d(np.asarray(positions, dtype=float))
+    n = len(x)
+    var = 2 * h * h
+    self_term = n * _gauss(np.zeros(2), var)
+    if np.isfinite(cutoff):
+        pairs = _kde_pairs(x, h, cutoff)
+        cross = 2 * _gauss(x[pairs[:, 0]] - x[pairs[:, 1]], var).sum() if len(pairs) else 0.0
+    else:
+        d = x[:, None, :] - x[None, :, :]
+        cross = _gauss(d, var).sum() - self_term
+    kde_sq = (self_term + cross) / n**2
+    s = gmm.covariances + h * h * np.eye(2)
+    kde_g = _mixture_density(x, gmm.weights, gmm.means, s).sum() / n
+    g_sq = 0.0
+    for wa, ma, ca in zip(gmm.weights, gmm.means, gmm.covariances, strict=True):
+        g_sq += wa * _mixture_density(ma[None], gmm.weights, gmm.means,
+                                      gmm.covariances + ca)[0]
+    return float(n * (kde_sq - 2 * kde_g + g_sq))
+
+
+def _mixture_density(x, weights, means, covs) -> np.ndarray:
+    inv = np.linalg.inv(covs)
+    det = np.linalg.det(covs)
+    diff = x[:, None, :] - means[None, :, :]
+    maha = np.einsum("nki,kij,nkj->nk", diff, inv, diff)
+    return (np.exp(-0.5 * maha) / (2 * np.pi * np.sqrt(det))) @ weights
+
+
+def attractive_gradient(positions, gmm: GaussianMixture, h: float,
+                        cutoff: float = 5.0) -> np.ndarray:
+    """Gradient of :func:`attractive_potential` in every robot's position, ``(N, 2)``."""
+    x = np.atleast_2d(np.asarray(positions, dtype=float))
+    n = len(x)
+    var = 2 * h * h
+    grad = np.zeros_like(x)
+    # d/dx_i of (1/N) sum_ik N(x_i - x_k; 0, 2h^2 I): each unordered pair appears twice.
+    if np.isfinite(cutoff):
+        pairs = _kde_pairs(x, h, cutoff)
+    else:
+        ii, kk = np.triu_indices(n, 1)
+        pairs = np.c_[ii, kk]
+    if len(pairs):
+        diff = x[pairs[:, 0]] - x[pairs[:, 1]]
+        g = (_gauss(diff, var) / var)[:, None] * diff
+        np.add.at(grad, pairs[:, 0], -2 * g / n)
+        np.add.at(grad, pairs[:, 1], 2 * g / n)
+    # d/dx_i of -2 sum_ij w_j N(x_i; mu_j, S_j), S_j = Sigma_j + h^2 I.
+    s = gmm.covariances + h * h * np.eye(2)
+    inv = np.linalg.inv(s)
+    det = np.linalg.det(s)
+    diff = x[:, None, :] - gmm.means[None, :, :]
+    maha = np.einsum("nki,kij,nkj->nk", diff, inv, diff)
+    dens = gmm.weights * np.exp(-0.5 * maha) / (2 * np.pi * np.sqrt(det))
+    grad += 2 * np.einsum("nk,kij,nkj->ni", dens, inv, diff)
+    return grad
+
+
+def _repulsion_terms(clearance: np.ndarray, k: float, d0: float):
+    """Value and derivative (in the clearance) of ``k (1/d - 1/d0)^2`` for ``d < d0``."""
+    d = np.maximum(clearance, 1e-3 * d0)  # a contact is the steepest allowed push, not inf
+    active = clearance < d0
+    value = np.where(active, k * (1 / d - 1 / d0) ** 2, 0.0)
+    slope = np.where(active, -2 * k * (1 / d - 1 / d0) / d**2, 0.0)
+    return value, slope
+
+
+def repulsive_potential(positions, radius: float, obstacles, cfg: APFConfig) -> float:
+    x = np.atleast_2d(np.asarray(positions, dtype=float))
+    total = 0.0
+    pairs = cKDTree(x).query_pairs(2 * radius + cfg.influence, output_type="ndarray")
+    if len(pairs):
+        dist = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
+        total += _repulsion_terms(dist - 2 * radius, cfg.repulsion, cfg.influence)[0].sum()
+    if obstacles:
+        sd, _ = signed_distances(x, obstacles)
+        total += _repulsion_terms(sd - radius, cfg.obstacle_repulsion, cfg.influence)[0].sum()
+    return float(total)
+
+
+def repulsive_gradient(positions, radius: float, obstacles, cfg: APFConfig) -> np.ndarray:
+    """Gradient of :func:`repulsive_potential`, ``(N, 2)``; O(N) with the k-d tree."""
+    x = np.atleast_2d(np.asarray(positions, dtype=float))
+    grad = np.zeros_like(x)
+    pairs = cKDTree(x).query_pairs(2 * radius + cfg.influence, output_type="ndarray")
+    if len(pairs):
+        diff = x[pairs[:, 0]] - x[pairs[:, 1]]
+        dist = np.maximum(np.linalg.norm(diff, axis=1), 1e-12)
+        _, slope = _repulsion_terms(dist - 2 * radius, cfg.repulsion, cfg.influence)
+        g = (slope / dist)[:, None] * diff
+        np.add.at(grad, pairs[:, 0], g)
+        np.add.at(grad, pairs[:, 1], -g)
+    if obstacles:
+        sd, normal = signed_distances(x, obstacles)  # grad of sd is the normal (eq. 4)
+        _, slope = _repulsion_terms(sd - radius, cfg.obstacle_repulsion, cfg.influence)
+        grad += np.einsum("ln,lni->ni", slope, normal)
+    return grad
+
+
+def apf_waypoints(positions, mixtures, radius: float, obstacles, cfg: APFConfig
+                  ) -> np.ndarray:
+    """Waypoints of eq. (11) for a sequence of interpolated mixtures, ``(S + 1, N, 2)``.
+
+    ``x_ref(0)`` are the robots' positions; each step descends ``U`` of the next mixture,
+    every robot's move clipped to ``cfg.max_step``.
+
+    ``psi = cfg.step * pi * (h^2 + s^2)^2`` with ``s^2`` the mixture's mean variance: near
+    the centre of one component of covariance ``s^2 I`` the attractive gradient is about
+    ``(x - mu) / (pi (h^2 + s^2)^2)``, so ``cfg.step = 1`` is a Newton step there and the
+    setting does not depend on the map's scale.
+    """
+    x = np.array(positions, dtype=float)
+    out = [x.copy()]
+    h2 = cfg.bandwidth**2
+    for gmm in mixtures:
+        mean_var = float(gmm.weights @ np.trace(gmm.covariances, axis1=1, axis2=2)) / 2
+        psi = cfg.step * np.pi * (h2 + mean_var) ** 2
+        grad = attractive_gradient(x, gmm, cfg.bandwidth, cfg.cutoff) \
+            + repulsive_gradient(x, radius, obstacles, cfg)
+        move = -psi * grad
+        length = np.linalg.norm(move, axis=1, keepdims=True)
+        move *= np.minimum(1.0, cfg.max_step / np.maximum(length, 1e-300))
+        x = x + move
+        out.append(x.copy())
+    return np.array(out)
