@@ -1,0 +1,156 @@
+"""Distributed MPC per robot, eq. (12) (section IV-C.2): the exact nonlinear form.
+
+Each robot tracks its APF waypoints over the horizon,
+
+    min  sum_k q |p_{k+1} - ref_k|^2 + r |u_k - u_hover|^2 + r_d |u_k - u_{k-1}|^2
+    s.t. x_{k+1} = step(x_k, u_k)     (the model's RK4 step, C_dynamic = 0)
+         input and state bounds
+         ORCA:      n . (p_1 - p_0) / dt <= b            (robot-robot, on the first move)
+         polytopes: n . p_k <= b, k = 1..N                 (robot-obstacle)
+
+The collision rows are soft, with slacks penalised by ``slack_weight``: a crowded robot
+whose rows admit nothing still gets the input that violates them least, and the slack
+says so (counted by the caller), instead of a failed solve.
+
+:class:`ExactDMPC` builds the problem once with ``casadi.Opti``, compiles it with
+``Opti.to_function`` (Ipopt) and warm-starts every solve from the previous one.  The
+linearised batched QP (the ``fast`` solver of issue 4) is not written yet.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .models import RobotModel
+
+__all__ = ["DMPCConfig", "DMPCSolution", "ExactDMPC"]
+
+
+@dataclass(frozen=True)
+class DMPCConfig:
+    horizon: int = 16            # steps of dt
+    q_track: float = 10.0        # weight of the squared tracking error, per step
+    r_input: float = 1e-2        # weight of the input's distance from hover
+    r_rate: float = 1e-1         # weight of input changes
+    max_orca: int = 10           # ORCA rows (unused ones are padded away)
+    max_obstacles: int = 8       # obstacle half-planes (unused ones padded away)
+    slack_weight: float = 1e4    # penalty on violated collision rows
+    max_iter: int = 200          # Ipopt iterations per solve
+
+
+@dataclass(frozen=True)
+class DMPCSolution:
+    u: np.ndarray            # the input to apply now
+    states: np.ndarray       # predicted states (N + 1, n_x)
+    inputs: np.ndarray       # predicted inputs (N, n_u)
+    slack: float             # largest collision-row violation (0 when all hold)
+    success: bool            # Ipopt converged
+    time_s: float
+
+
+class ExactDMPC:
+    """The nonlinear DMPC of one robot, compiled once, warm-started between steps."""
+
+    def __init__(self, model: RobotModel, config: DMPCConfig | None = None) -> None:
+        import casadi as ca
+
+        cfg = config or DMPCConfig()
+        self.model, self.cfg = model, cfg
+        n, nx, nu = cfg.horizon, model.n_x, model.n_u
+        opti = ca.Opti()
+        x = opti.variable(nx, n + 1)
+        u = opti.variable(nu, n)
+        s_orca = opti.variable(cfg.max_orca)
+        s_obs = opti.variable(cfg.max_obstacles, n)
+        x0 = opti.parameter(nx)
+        ref = opti.parameter(2, n)
+        u_prev = opti.parameter(nu)
+        orca_n = opti.parameter(cfg.max_orca, 2)
+        orca_b = opti.parameter(cfg.max_orca)
+        obs_n = opti.parameter(cfg.max_obstacles, 2)
+        obs_b = opti.parameter(cfg.max_obstacles)
+        hover = ca.DM(model.hover_input())
+
+        cost = 0
+        for k in range(n):
+            err = x[0:2, k + 1] - ref[:, k]
+            cost += cfg.q_track * ca.sumsqr(err) + cfg.r_input * ca.sumsqr(u[:, k] - hover)
+            cost += cfg.r_rate * ca.sumsqr(u[:, k] - (u_prev if k == 0 else u[:, k - 1]))
+            opti.subject_to(x[:, k + 1] == model.step(x[:, k], u[:, k]))
+            opti.subject_to(opti.bounded(model.input_lower, u[:, k], model.input_upper))
+            lo, hi = model.state_lower, model.state_upper
+            for i in range(nx):
+                if np.isfinite(lo[i]):
+                    opti.subject_to(x[i, k + 1] >= lo[i])
+                if np.isfinite(hi[i]):
+                    opti.subject_to(x[i, k + 1] <= hi[i])
+            opti.subject_to(ca.mtimes(obs_n, x[0:2, k + 1]) <= obs_b + s_obs[:, k])
+        opti.subject_to(x[:, 0] == x0)
+        velocity = (x[0:2, 1] - x[0:2, 0]) / model.dt
+        opti.subject_to(ca.mtimes(orca_n, velocity) <= orca_b + s_orca)
+        opti.subject_to(s_orca >= 0)
+        opti.subject_to(ca.vec(s_obs) >= 0)
+        cost += cfg.slack_weight * (ca.sum1(s_orca) + ca.sum1(ca.vec(s_obs)))
+        opti.minimize(cost)
+        opti.solver("ipopt", {"print_time": False, "error_on_fail": False},
+                    {"print_level": 0, "sb": "yes", "max_iter": cfg.max_iter,
+                     "tol": 1e-6, "warm_start_init_point": "yes"})
+        self._fn = opti.to_function(
+            "dmpc", [x0, ref, u_prev, orca_n, orca_b, obs_n, obs_b, x, u],
+            [x, u, ca.mmax(ca.vertcat(s_orca, ca.vec(s_obs)))])
+        self._guess_x: np.ndarray | None = None
+        self._guess_u: np.ndarray | None = None
+        self._u_prev = model.hover_input()
+
+    def _pad(self, normal, offset, rows: int) -> tuple[np.ndarray, np.ndarray]:
+        n_out = np.zeros((rows, 2))
+        b_out = np.ones(rows)  # 0 . p <= 1: an inactive row
+        if normal is not None and len(normal):
+            k = min(rows, len(normal))
+            # Keep the tightest rows when there are more than fit.
+            order = np.argsort(np.asarray(offset))[:k]
+            n_out[:k] = np.asarray(normal)[order]
+            b_out[:k] = np.asarray(offset)[order]
+        return n_out, b_out
+
+    def solve(self, state, reference, *, orca=None, obstacles=None) -> DMPCSolution:
+        """One DMPC solve.
+
+        Parameters
+        ----------
+        state : (n_x,) current state
+        reference : (N, 2) waypoints for the predicted positions 1..N
+        orca : ``(normal (m, 2), offset (m,))`` velocity half-planes, or None
+        obstacles : ``(normal (m, 2), offset (m,))`` position half-planes, or None
+        """
+        t0 = time.perf_counter()
+        cfg, model = self.cfg, self.model
+        x0 = np.asarray(state, dtype=float)
+        ref = np.asarray(reference, dtype=float).reshape(cfg.horizon, 2).T
+        on, ob = self._pad(*(orca or (None, None)), cfg.max_orca)
+        pn, pb = self._pad(*(obstacles or (None, None)), cfg.max_obstacles)
+        if self._guess_x is None:
+            gx = np.tile(x0[:, None], (1, cfg.horizon + 1))
+            gu = np.tile(model.hover_input()[:, None], (1, cfg.horizon))
+        else:  # shift the previous solution one step
+            gx = np.c_[x0[:, None], self._guess_x[:, 2:], self._guess_x[:, -1:]]
+            gu = np.c_[self._guess_u[:, 1:], self._guess_u[:, -1:]]
+        xs, us, slack = self._fn(x0, ref, self._u_prev, on, ob, pn, pb, gx, gu)
+        xs, us = np.asarray(xs), np.asarray(us)
+        stats = self._fn.stats()
+        success = bool(stats.get("success", False))
+        if not np.all(np.isfinite(us)):
+            # A failed solve: brake (hold position) and forget the guess.
+            self._guess_x = self._guess_u = None
+            u_now = model.hover_input()
+            return DMPCSolution(u_now, np.tile(x0, (cfg.horizon + 1, 1)),
+                                np.tile(u_now, (cfg.horizon, 1)), np.inf, False,
+                                time.perf_counter() - t0)
+        self._guess_x, self._guess_u = xs, us
+        u_now = np.clip(us[:, 0], model.input_lower, model.input_upper)
+        self._u_prev = u_now
+        return DMPCSolution(u_now, xs.T, us.T, max(0.0, float(slack)), success,
+                            time.perf_counter() - t0)

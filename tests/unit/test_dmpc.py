@@ -1,0 +1,75 @@
+"""Exact DMPC (eq. 12): each model follows a figure-eight; the collision rows hold."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from crover_opt.micro.dmpc import ExactDMPC
+from crover_opt.micro.models import model_for_robot
+from crover_opt.scenario import load_robot
+
+
+def figure_eight(amplitude, speed):
+    """Gerono's lemniscate x = A sin(wt), y = A sin(wt) cos(wt), peak speed about 1.4 A w."""
+    w = speed / amplitude
+
+    def at(t):
+        t = np.atleast_1d(t)
+        return np.c_[amplitude * np.sin(w * t), amplitude * np.sin(w * t) * np.cos(w * t)]
+
+    return at
+
+
+def track(name, amplitude, speed, steps):
+    model = model_for_robot(load_robot(name), dt=0.1)
+    ref = figure_eight(amplitude, speed)
+    x = model.initial_state([0.0, 0.0], heading=np.pi / 4)  # the curve's heading at t = 0
+    ctl = ExactDMPC(model)
+    errors, times, failures = [], [], 0
+    for k in range(steps):
+        t = k * model.dt
+        sol = ctl.solve(x, ref(t + model.dt * np.arange(1, ctl.cfg.horizon + 1)))
+        failures += not sol.success
+        x = np.asarray(model.step(x, sol.u)).ravel()
+        errors.append(np.linalg.norm(x[:2] - ref(t + model.dt)[0]))
+        times.append(sol.time_s)
+    return np.array(errors), np.array(times), failures
+
+
+@pytest.mark.parametrize("name,amplitude,speed,steps,rms_tol", [
+    # peak speeds 1.4 A w below each robot's v_max; tolerances are what the bounded inputs
+    # allow at the lemniscate's tips, measured with margin
+    ("differential_drive", 3.0, 0.8, 300, 0.01),
+    ("ddr", 1.0, 0.1, 300, 0.01),
+    ("ackermann", 1.5, 0.06, 300, 0.05),
+    ("quadrotor", 1.0, 0.2, 100, 0.01),
+])
+def test_figure_eight_tracking(name, amplitude, speed, steps, rms_tol):
+    errors, _, failures = track(name, amplitude, speed, steps)
+    assert failures == 0
+    assert np.sqrt(np.mean(errors[20:] ** 2)) < rms_tol
+
+
+def test_obstacle_rows_hold_and_the_robot_stops_at_the_wall():
+    model = model_for_robot(load_robot("differential_drive"), dt=0.1)
+    ctl = ExactDMPC(model)
+    x = model.initial_state([0.0, 0.0], heading=0.0)
+    wall = (np.array([[1.0, 0.0]]), np.array([2.0 - model.radius]))  # x <= 1.88
+    for _ in range(60):
+        sol = ctl.solve(x, np.tile([5.0, 0.0], (16, 1)), obstacles=wall)
+        assert sol.slack <= 1e-6
+        assert np.all(sol.states[1:, 0] <= 2.0 - model.radius + 1e-6)
+        x = np.asarray(model.step(x, sol.u)).ravel()
+    assert 1.8 < x[0] <= 2.0 - model.radius + 1e-6
+
+
+def test_orca_row_limits_the_first_velocity():
+    model = model_for_robot(load_robot("differential_drive"), dt=0.1)
+    ctl = ExactDMPC(model)
+    x = model.initial_state([0.0, 0.0], heading=0.0)
+    orca = (np.array([[1.0, 0.0]]), np.array([0.3]))  # v_x <= 0.3 m/s
+    sol = ctl.solve(x, np.tile([5.0, 0.0], (16, 1)), orca=orca)
+    first_velocity = (sol.states[1, :2] - sol.states[0, :2]) / model.dt
+    assert first_velocity[0] <= 0.3 + 1e-6
+    assert sol.slack <= 1e-6
