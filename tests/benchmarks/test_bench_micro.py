@@ -19,3 +19,37 @@ def test_exact_dmpc_solve(benchmark, name):
     ctl.solve(x, ref)  # warm the guess
     sol = benchmark.pedantic(ctl.solve, args=(x, ref), rounds=20, warmup_rounds=2)
     benchmark.extra_info.update(states=model.n_x, inputs=model.n_u, success=sol.success)
+
+
+@pytest.mark.parametrize("n_robots", [25, 250, 1000])
+@pytest.mark.parametrize("with_rows", [False, True])
+def test_fast_dmpc_control_step(benchmark, n_robots, with_rows):
+    """One control step of the batched prototype: ORCA + obstacle rows + QPs for all."""
+    from crover_opt.geometry import Polygon
+    from crover_opt.micro.fast_dmpc import FastDMPC
+    from crover_opt.micro.orca import neighbour_pairs, orca_half_planes
+    from crover_opt.micro.polytopes import obstacle_half_planes
+
+    model = model_for_robot(load_robot("differential_drive"), dt=0.1)
+    rng = np.random.default_rng(0)
+    side = 2.0 * np.sqrt(n_robots)  # about 4 m^2 per robot
+    obstacle = [Polygon.from_vertices([[0.4 * side, 0.4 * side], [0.6 * side, 0.4 * side],
+                                       [0.6 * side, 0.6 * side], [0.4 * side, 0.6 * side]])]
+    x = np.c_[rng.uniform(0, side, (3 * n_robots, 2)), rng.uniform(-3, 3, 3 * n_robots)]
+    x = x[obstacle[0].signed_distance(x[:, :2])[0] > 0.5][:n_robots]
+    refs = x[:, None, :2] + np.linspace(0.1, 1.6, 16)[None, :, None] * [1.0, 0.0]
+    fast = FastDMPC(model, len(x))
+
+    def step():
+        kwargs = {}
+        if with_rows:
+            v = np.c_[np.cos(x[:, 2]), np.sin(x[:, 2])] * 0.5
+            orca = orca_half_planes(x[:, :2], v, model.radius, tau=2.0, dt=0.1,
+                                    pairs=neighbour_pairs(x[:, :2], 3.24, 10))
+            poly = obstacle_half_planes(x[:, :2], model.radius, obstacle, reach=3.0)
+            kwargs = {"orca": (orca.owner, orca.normal, orca.offset),
+                      "obstacles": (poly.owner, poly.normal, poly.offset)}
+        return fast.solve(x, refs, **kwargs)
+
+    sol = benchmark.pedantic(step, rounds=3, warmup_rounds=1)
+    benchmark.extra_info.update(robots=len(x), max_residual=float(sol.primal_residual.max()))

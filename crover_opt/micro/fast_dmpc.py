@@ -1,0 +1,174 @@
+"""The linearised DMPC of eq. (12) for many robots at once (the ``fast`` solver).
+
+Every robot's QP has the same shape, so one vectorised ADMM (the OSQP iteration) solves them
+all together: per robot the QP in the input correction ``du`` around a nominal input
+sequence is
+
+    min 1/2 du^T H du + g^T du    s.t.   l <= C du <= u,
+
+with the positions linearised along the nominal trajectory (``p = p_bar + P du``, the
+sensitivities from the model's step Jacobians), ``C`` stacking the input box, the ORCA rows
+on the first move and the obstacle half-planes at every predicted step.  ``H + sigma I +
+rho C^T C`` is factorised once per control step for all robots (batched inverse); the
+iterations are batched matrix-vector products, warm-started from the previous step.
+
+This prototype covers the differential-drive model; it is compared against the exact NLP
+in the tests.  An infeasible crowd simply leaves ADMM with a residual, never an exception.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dmpc import DMPCConfig
+from .models import RobotModel
+
+__all__ = ["FastDMPC", "FastDMPCSolution"]
+
+
+@dataclass(frozen=True)
+class FastDMPCSolution:
+    u: np.ndarray            # (R, n_u) inputs to apply now
+    inputs: np.ndarray       # (R, N, n_u) planned inputs
+    positions: np.ndarray    # (R, N, 2) linearised predicted positions 1..N
+    primal_residual: np.ndarray  # (R,) max constraint violation of the QP answer
+
+
+class FastDMPC:
+    """Batched linearised DMPC for ``R`` robots of one model (differential drive)."""
+
+    def __init__(self, model: RobotModel, n_robots: int, config: DMPCConfig | None = None,
+                 *, rho: float = 10.0, sigma: float = 1e-6, alpha: float = 1.6,
+                 iterations: int = 60) -> None:
+        if model.name != "differential_drive":
+            raise NotImplementedError("the fast DMPC is written for differential drive only")
+        self.model, self.cfg = model, config or DMPCConfig()
+        self.n_robots = n_robots
+        self.rho, self.sigma, self.alpha, self.iterations = rho, sigma, alpha, iterations
+        n, nu = self.cfg.horizon, model.n_u
+        self.n_var = n * nu
+        self.u_nominal = np.zeros((n_robots, n, nu))
+        self.u_prev = np.zeros((n_robots, nu))
+        self._dual = None
+
+    # --- linearisation -------------------------------------------------------------------
+    def _rollout(self, x0: np.ndarray, u: np.ndarray):
+        """Nominal states (R, N + 1, 3) and position sensitivities (R, N, 2, N * 2)."""
+        model, n = self.model, self.cfg.horizon
+        r = len(x0)
+        xs = np.empty((r, n + 1, 3))
+        xs[:, 0] = x0
+        sens = np.zeros((r, 3, self.n_var))
+        pos_sens = np.empty((r, n, 2, self.n_var))
+        step = model.step.map(r)
+        jac = model.step_jacobians.map(r)
+        for k in range(n):
+            a, b = jac(xs[:, k].T, u[:, k].T)
+            a = np.asarray(a).reshape(3, r, 3).transpose(1, 0, 2)
+            b = np.asarray(b).reshape(3, r, 2).transpose(1, 0, 2)
+            xs[:, k + 1] = np.asarray(step(xs[:, k].T, u[:, k].T)).T
+            sens = np.einsum("rij,rjv->riv", a, sens)
+            sens[:, :, 2 * k:2 * k + 2] += b
+            pos_sens[:, k] = sens[:, :2]
+        return xs, pos_sens
+
+    def solve(self, states, references, *, orca=None, obstacles=None) -> FastDMPCSolution:
+        """One control step for all robots.
+
+        Parameters
+        ----------
+        states : (R, 3)
+        references : (R, N, 2) waypoints for the predicted positions 1..N
+        orca : ``(owner, normal, offset)`` velocity half-planes (rows of any robot), or None
+        obstacles : ``(owner, normal, offset)`` position half-planes, or None
+        """
+        cfg, model = self.cfg, self.model
+        x0 = np.asarray(states, dtype=float)
+        ref = np.asarray(references, dtype=float)
+        r, n, nu, nv = len(x0), cfg.horizon, model.n_u, self.n_var
+        u_nom = self.u_nominal
+        xs, psens = self._rollout(x0, u_nom)
+        p_bar = xs[:, 1:, :2]                                   # (R, N, 2)
+        pmat = psens.reshape(r, 2 * n, nv)                      # (R, 2N, nv)
+        resid = (p_bar - ref).reshape(r, 2 * n)
+
+        # Input-rate matrix D (shared): (D u)_k = u_k - u_{k-1}, u_{-1} = u_prev.
+        d = np.eye(nv) - np.eye(nv, k=-nu)
+        u_flat = u_nom.reshape(r, nv)
+        d0 = np.zeros((r, nv))
+        d0[:, :nu] = self.u_prev
+        h = 2 * cfg.q_track * (pmat.transpose(0, 2, 1) @ pmat) \
+            + 2 * cfg.r_input * np.eye(nv) + 2 * cfg.r_rate * (d.T @ d)
+        g = 2 * cfg.q_track * np.einsum("rki,rk->ri", pmat, resid) + 2 * cfg.r_input * u_flat \
+            + 2 * cfg.r_rate * ((u_flat @ d.T) - d0) @ d
+
+        # Constraint rows: the input box, then ORCA on the first move, then obstacles.
+        rows = [np.broadcast_to(np.eye(nv), (r, nv, nv))]
+        lo = [np.tile(model.input_lower, n)[None] - u_flat]
+        hi = [np.tile(model.input_upper, n)[None] - u_flat]
+        if orca is not None and len(orca[0]):
+            m = cfg.max_orca
+            c, b = self._padded(orca, r, m)
+            # n . (p_1 - p_0) / dt <= b  ->  n . P_0 du / dt <= b - n . (p_bar_1 - p_0) / dt
+            rows.append(np.einsum("rmi,riv->rmv", c, psens[:, 0]) / model.dt)
+            lo.append(np.full((r, m), -np.inf))
+            hi.append(b - np.einsum("rmi,ri->rm", c, p_bar[:, 0] - x0[:, :2]) / model.dt)
+        if obstacles is not None and len(obstacles[0]):
+            m = cfg.max_obstacles
+            c, b = self._padded(obstacles, r, m)
+            rows.append(np.einsum("rmi,rkiv->rkmv", c, psens).reshape(r, n * m, nv))
+            lo.append(np.full((r, n * m), -np.inf))
+            hi.append((b[:, None, :] - np.einsum("rmi,rki->rkm", c, p_bar)).reshape(r, n * m))
+        cmat = np.concatenate(rows, axis=1)
+        lo = np.broadcast_to(np.concatenate(lo, axis=1), (r, cmat.shape[1]))
+        hi = np.concatenate(hi, axis=1)
+
+        # Batched ADMM (OSQP's iteration with fixed rho), warm-started duals when shapes agree.
+        rho, sigma, alpha = self.rho, self.sigma, self.alpha
+        kmat = h + sigma * np.eye(nv) + rho * (cmat.transpose(0, 2, 1) @ cmat)
+        kinv = np.linalg.inv(kmat)
+        # Batched matrix products (np.matmul) rather than einsum: BLAS-backed, 10x faster.
+        kinv_ct = kinv @ cmat.transpose(0, 2, 1)              # (R, nv, m)
+        kinv_g = (kinv @ g[..., None])[..., 0]
+        x = np.zeros((r, nv))
+        z = np.clip((cmat @ x[..., None])[..., 0], lo, hi)
+        y = self._dual if self._dual is not None and self._dual.shape == z.shape \
+            else np.zeros_like(z)
+        for _ in range(self.iterations):
+            x_t = sigma * (kinv @ x[..., None])[..., 0] - kinv_g \
+                + (kinv_ct @ (rho * z - y)[..., None])[..., 0]
+            z_t = (cmat @ x_t[..., None])[..., 0]
+            x = alpha * x_t + (1 - alpha) * x
+            z_relax = alpha * z_t + (1 - alpha) * z
+            z_new = np.clip(z_relax + y / rho, lo, hi)
+            y = y + rho * (z_relax - z_new)
+            z = z_new
+        self._dual = y
+        cx = (cmat @ x[..., None])[..., 0]
+        violation = np.maximum(np.maximum(lo - cx, cx - hi), 0.0).max(axis=1)
+
+        u_new = np.clip(u_flat + x, np.tile(model.input_lower, n), np.tile(model.input_upper, n))
+        u_new = u_new.reshape(r, n, nu)
+        positions = p_bar + np.einsum("rkiv,rv->rki", psens, x)
+        now = u_new[:, 0].copy()
+        # Next nominal: this plan shifted one step.
+        self.u_nominal = np.concatenate([u_new[:, 1:], u_new[:, -1:]], axis=1)
+        self.u_prev = now
+        return FastDMPCSolution(now, u_new, positions, violation)
+
+    @staticmethod
+    def _padded(planes, r: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per-robot (R, m, 2) normals and (R, m) offsets, tightest rows kept."""
+        owner, normal, offset = (np.asarray(a) for a in planes)
+        c = np.zeros((r, m, 2))
+        b = np.full((r, m), 1.0)
+        order = np.lexsort((offset, owner))
+        owner, normal, offset = owner[order], normal[order], offset[order]
+        start = np.searchsorted(owner, np.arange(r))
+        rank = np.arange(len(owner)) - start[owner]
+        keep = rank < m
+        c[owner[keep], rank[keep]] = normal[keep]
+        b[owner[keep], rank[keep]] = offset[keep]
+        return c, b

@@ -1,0 +1,54 @@
+"""The batched linearised DMPC prototype against the exact NLP."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from crover_opt.micro.dmpc import ExactDMPC
+from crover_opt.micro.fast_dmpc import FastDMPC
+from crover_opt.micro.models import model_for_robot
+from crover_opt.scenario import load_robot
+from tests.unit.test_dmpc import figure_eight
+
+
+@pytest.fixture(scope="module")
+def model():
+    return model_for_robot(load_robot("differential_drive"), dt=0.1)
+
+
+def test_fast_and_exact_closed_loops_agree_on_a_figure_eight(model):
+    ref = figure_eight(3.0, 0.8)
+    exact, fast = ExactDMPC(model), FastDMPC(model, 1)
+    xe = xf = model.initial_state([0.0, 0.0], heading=np.pi / 4)
+    gap = 0.0
+    for k in range(200):
+        r = ref(k * 0.1 + 0.1 * np.arange(1, 17))
+        xe = np.asarray(model.step(xe, exact.solve(xe, r).u)).ravel()
+        xf = np.asarray(model.step(xf, fast.solve(xf[None], r[None]).u[0])).ravel()
+        gap = max(gap, np.linalg.norm(xe[:2] - xf[:2]))
+    assert gap < 5e-3  # metres, over 20 s of tracking
+
+
+def test_batched_robots_are_independent(model):
+    rng = np.random.default_rng(0)
+    states = np.c_[rng.uniform(0, 10, (5, 2)), rng.uniform(-3, 3, 5)]
+    refs = states[:, None, :2] + np.linspace(0.1, 1.2, 16)[None, :, None] * [1.0, 0.5]
+    together = FastDMPC(model, 5).solve(states, refs).u
+    alone = np.array([FastDMPC(model, 1).solve(states[i:i + 1], refs[i:i + 1]).u[0]
+                      for i in range(5)])
+    np.testing.assert_allclose(together, alone, atol=1e-9)
+
+
+def test_input_box_holds(model):
+    rng = np.random.default_rng(1)
+    states = np.c_[rng.uniform(0, 10, (20, 2)), rng.uniform(-3, 3, 20)]
+    refs = states[:, None, :2] + np.linspace(1, 30, 16)[None, :, None] * [1.0, 0.0]  # too fast
+    sol = FastDMPC(model, 20).solve(states, refs)
+    assert np.all(np.abs(sol.inputs[..., 0]) <= model.v_max + 1e-12)
+    assert np.all(np.abs(sol.inputs[..., 1]) <= model.params["omega_max"] + 1e-12)
+
+
+def test_other_models_are_not_implemented():
+    with pytest.raises(NotImplementedError, match="differential drive"):
+        FastDMPC(model_for_robot(load_robot("ackermann")), 3)
