@@ -199,7 +199,8 @@ def _solve_var(w: np.ndarray, mu: np.ndarray, s: np.ndarray, alpha: float
         hi_a = np.where(excess > 0, hi[idx], za)
         lo_a = np.where(excess == 0, za, lo_a)
         hi_a = np.where(excess == 0, za, hi_a)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        # A vanishing slope (far tails) gives an infinite Newton step: bisect instead.
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             newton = za - excess / slope
         converged = np.isfinite(newton) & (np.abs(newton - za) <= tol[idx])
         inside = np.isfinite(newton) & (newton >= lo_a) & (newton <= hi_a)

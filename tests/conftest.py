@@ -7,7 +7,8 @@ import pytest
 from hypothesis import settings
 
 # Property tests: deterministic, enough examples to matter, no deadline on a shared machine.
-settings.register_profile("crover", max_examples=60, deadline=None, derandomize=True)
+settings.register_profile("crover", max_examples=60, deadline=None, derandomize=True,
+                          database=None)  # no saved examples: every run is the same run
 settings.load_profile("crover")
 
 
