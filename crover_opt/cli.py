@@ -32,41 +32,27 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(f"{self.prog}: {message}")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+def _number(kind: type, minimum: float | None = None, *, strict: bool = False):
+    """An argparse ``type`` parsing ``kind`` (int or float) with an optional lower bound."""
+    name = "an integer" if kind is int else "a number"
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {name}, got {text!r}") from None
+        if minimum is not None and (value < minimum or (strict and value == minimum)):
+            raise argparse.ArgumentTypeError(f"must be {'>' if strict else '>='} {minimum}, "
+                                             f"got {text}")
+        return value
+
+    return parse
 
 
-def _nonnegative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
-
-
-def _float(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+_positive_int = _number(int, 1)
+_nonnegative_int = _number(int, 0)
+_positive_float = _number(float, 0.0, strict=True)
+_float = _number(float)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -130,13 +116,19 @@ def _check_out_dir(out: Path | None, force: bool) -> None:
                               "into it)")
 
 
-def _cmd_run(args) -> int:
+def _load(args):
+    """The scenario named on the command line with its flag overrides; warnings to stderr."""
     from .scenario import load_scenario
 
     scenario = load_scenario(args.scenario, robots=args.robots, seed=args.seed,
                              alpha=args.alpha, kappa=args.kappa)
     for warning in scenario.warnings:
         print(f"warning: {warning}", file=sys.stderr)
+    return scenario
+
+
+def _cmd_run(args) -> int:
+    _load(args)
     _check_out_dir(args.out, args.force)
     raise NotImplementedYet("the planner is not implemented yet: the macroscopic stage "
                             "works (see crover crosscheck), the microscopic controller and "
@@ -151,12 +143,8 @@ def _cmd_crosscheck(args) -> int:
 
     from .macro.crosscheck import solve_ipopt
     from .macro.planner import macro_rollout
-    from .scenario import load_scenario
 
-    scenario = load_scenario(args.scenario, robots=args.robots, seed=args.seed,
-                             alpha=args.alpha, kappa=args.kappa)
-    for warning in scenario.warnings:
-        print(f"warning: {warning}", file=sys.stderr)
+    scenario = _load(args)
     if args.dump is not None:
         _check_out_dir(args.dump, force=True)
     steps = macro_rollout(scenario)

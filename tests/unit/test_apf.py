@@ -16,6 +16,19 @@ from crover_opt.micro.apf import (
     repulsive_potential,
 )
 
+
+def position_gradient_fd(potential, x, eps):
+    """Central differences of ``potential(positions)`` in every coordinate, ``(N, 2)``."""
+    fd = np.zeros_like(x)
+    for i in range(len(x)):
+        for d in range(2):
+            up, down = x.copy(), x.copy()
+            up[i, d] += eps
+            down[i, d] -= eps
+            fd[i, d] = (potential(up) - potential(down)) / (2 * eps)
+    return fd
+
+
 GMM = GaussianMixture([0.4, 0.6], [[0.0, 0.0], [4.0, 1.0]],
                       [np.diag([1.0, 0.5]), [[1.0, 0.3], [0.3, 2.0]]])
 
@@ -39,15 +52,7 @@ def test_attractive_gradient_against_finite_differences(cutoff):
     x = rng.normal(size=(15, 2)) * 2
     h = 0.8
     grad = attractive_gradient(x, GMM, h, cutoff=np.inf)
-    eps = 1e-6
-    fd = np.zeros_like(x)
-    for i in range(len(x)):
-        for d in range(2):
-            up, down = x.copy(), x.copy()
-            up[i, d] += eps
-            down[i, d] -= eps
-            fd[i, d] = (attractive_potential(up, GMM, h) - attractive_potential(down, GMM, h)) \
-                / (2 * eps)
+    fd = position_gradient_fd(lambda p: attractive_potential(p, GMM, h), x, 1e-6)
     np.testing.assert_allclose(grad, fd, atol=1e-7)
     # The k-d tree cut-off at 5 sqrt(2) h drops kernel terms below exp(-12.5) ~ 4e-6.
     np.testing.assert_allclose(attractive_gradient(x, GMM, h, cutoff=cutoff), grad, atol=1e-6)
@@ -60,15 +65,7 @@ def test_repulsive_gradient_against_finite_differences():
     x = x[obstacle.signed_distance(x)[0] > 0.3]
     cfg = APFConfig()
     grad = repulsive_gradient(x, 0.1, [obstacle], cfg)
-    eps = 1e-7
-    fd = np.zeros_like(x)
-    for i in range(len(x)):
-        for d in range(2):
-            up, down = x.copy(), x.copy()
-            up[i, d] += eps
-            down[i, d] -= eps
-            fd[i, d] = (repulsive_potential(up, 0.1, [obstacle], cfg)
-                        - repulsive_potential(down, 0.1, [obstacle], cfg)) / (2 * eps)
+    fd = position_gradient_fd(lambda p: repulsive_potential(p, 0.1, [obstacle], cfg), x, 1e-7)
     np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-6)
 
 
