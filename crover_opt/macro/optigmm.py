@@ -47,12 +47,12 @@ from .transport import TransportGraph
 __all__ = ["MacroProblem", "OptiGMMResult", "build_macro_problem", "solve_optigmm",
            "stay_flows", "shifted_flows", "kkt_residual"]
 
-# A CVaR above epsilon by less than this (metres) counts as satisfied.
-FEASIBILITY_TOL = 1e-8
 # Keep this much (metres) of each CVaR margin unused by a QP step, absorbing QP solver error.
 ROW_MARGIN = 1e-6
 # Phase one aims this far (metres) inside the CVaR bound and stops once ROW_MARGIN inside.
 PHASE_ONE_MARGIN = 2e-6
+# Step halvings tried when QP error makes a step infeasible for the exact CVaR.
+MAX_STEP_HALVINGS = 20
 # Penalty of the slacks when the problem has no feasible point (normalised cost units).
 ELASTIC_PENALTY = 1e3
 # Clarabel's gap and feasibility tolerances for the QP (28).
@@ -525,12 +525,23 @@ def solve_optigmm(problem: MacroProblem, *, tau: float = 1e-2, gamma: float = 1.
             cvar_history.append(float(np.max(risk.cvar)))
             continue
 
-        if mode == "optimality" and violation_new > FEASIBILITY_TOL:
-            # Only solver error can do this (the linearisation is an upper bound): keep the
-            # last feasible iterate and stop.
-            failures += 1
-            status = "qp_failed"
-            break
+        if mode == "optimality" and violation_new > 0.0:
+            # Only QP solver error can do this: the linearisation is an upper bound, so every
+            # point between F_hat and F* is feasible for the linearised rows.  Halve the step
+            # until the exact CVaR holds; if it never does, keep the last iterate and stop.
+            for _ in range(MAX_STEP_HALVINGS):
+                d = 0.5 * d
+                f_new = np.clip(f_hat + gamma * d, 0.0, None)
+                risk_new = problem.risk(f_new)
+                violation_new = problem.max_cvar_violation(f_new)
+                if violation_new == 0.0:
+                    break
+            step = float(np.linalg.norm(d))
+            step_history[-1] = step
+            if violation_new > 0.0:
+                failures += 1
+                status = "qp_failed"
+                break
         f_hat, risk = f_new, risk_new
         if mode == "optimality":
             best_feasible = f_hat

@@ -16,7 +16,6 @@ from crover_opt.macro.discretization import GCSet, build_gc_set, grid_means
 from crover_opt.macro.estimation import est_gmm, initial_gmm, outlier_threshold
 from crover_opt.macro.flow import flow_paths
 from crover_opt.macro.optigmm import (
-    FEASIBILITY_TOL,
     build_macro_problem,
     kkt_residual,
     solve_optigmm,
@@ -249,7 +248,8 @@ def test_optigmm_iterates_are_feasible_and_monotone(alpha):
     assert result.max_cvar_violation == 0.0
     history = result.objective_history[result.phase_one_iterations:]
     assert all(b <= a + 1e-9 * abs(a) for a, b in zip(history, history[1:], strict=False))
-    assert max(result.max_cvar_history[result.phase_one_iterations:]) <= FEASIBILITY_TOL
+    # Exactly feasible, no tolerance: QP error is absorbed by row margins and step halving.
+    assert max(result.max_cvar_history[result.phase_one_iterations:]) <= problem.epsilon
     for omega in result.planned_weights:
         assert omega.sum() == pytest.approx(1.0, abs=1e-9)
         assert omega.min() >= 0.0
