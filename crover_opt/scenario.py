@@ -318,8 +318,12 @@ def _parse_robot(data: Mapping, reader: _Reader, prefix: str, default_name: str,
         raise reader.fail(f"{prefix}model",
                           f"unknown kinematic model {model!r} (known: {', '.join(ROBOT_MODELS)})")
     radius = reader.number(data, "radius", prefix, minimum=0.0, strict_minimum=True)
-    v_max = reader.number(data, "v_max", prefix, minimum=0.0, strict_minimum=True)
-    params = {}
+    # Only model and radius are required (INTERFACE.md section 3): the speed limit and the
+    # model parameters default to the bundled robot of the same model.
+    defaults = _model_defaults(model)
+    v_max = reader.number(data, "v_max", prefix, defaults.get("v_max", _REQUIRED), minimum=0.0,
+                          strict_minimum=True)
+    params = {k: v for k, v in defaults.items() if k not in _ROBOT_KEYS}
     for key, value in data.items():
         if key in _ROBOT_KEYS:
             continue
@@ -328,6 +332,16 @@ def _parse_robot(data: Mapping, reader: _Reader, prefix: str, default_name: str,
                      radius=radius, v_max=v_max,
                      description=reader.string(data, "description", prefix, ""),
                      params=MappingProxyType(params), source=source)
+
+
+def _model_defaults(model: str) -> dict:
+    """The numbers of ``models/robots/MODEL.toml`` (empty if there is no such file)."""
+    path = MODELS_DIR / "robots" / f"{model}.toml"
+    if not path.is_file():
+        return {}
+    data = _read_toml(path)
+    return {k: float(v) for k, v in data.items()
+            if isinstance(v, (int, float)) and not isinstance(v, bool)}
 
 
 def load_robot(name_or_path: str | os.PathLike) -> RobotSpec:

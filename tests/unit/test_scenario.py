@@ -246,3 +246,13 @@ def test_crover_scenarios_lists_every_bundled_one(capsys):
     assert names == bundled_scenarios()
     robots = {line.split()[0]: int(line.split()[1]) for line in lines}
     assert robots["narrow_passages"] == 250
+
+
+def test_inline_robot_needs_only_model_and_radius(write_scenario):
+    data = edited(swarm__robot={"model": "differential_drive", "radius": 0.2})
+    robot = load_scenario(write_scenario(data)).swarm.robot
+    assert (robot.radius, robot.v_max) == (0.2, 1.5)          # v_max from the bundled model
+    assert robot.params["omega_max"] == load_robot("differential_drive").params["omega_max"]
+    data = edited(swarm__robot={"model": "ackermann", "radius": 0.2, "wheelbase": 0.3})
+    robot = load_scenario(write_scenario(data)).swarm.robot
+    assert robot.params["wheelbase"] == 0.3 and robot.params["steering_max"] > 0
