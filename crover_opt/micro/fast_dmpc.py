@@ -62,8 +62,10 @@ class FastDMPC:
         xs[:, 0] = x0
         sens = np.zeros((r, 3, self.n_var))
         pos_sens = np.empty((r, n, 2, self.n_var))
-        step = model.step.map(r)
-        jac = model.step_jacobians.map(r)
+        # CasADi's threaded map pays off only for large swarms (measured: slower at 25).
+        mode = ("thread", 2) if r >= 200 else ()
+        step = model.step.map(r, *mode)
+        jac = model.step_jacobians.map(r, *mode)
         for k in range(n):
             a, b = jac(xs[:, k].T, u[:, k].T)
             a = np.asarray(a).reshape(3, r, 3).transpose(1, 0, 2)
@@ -104,49 +106,55 @@ class FastDMPC:
         g = 2 * cfg.q_track * np.einsum("rki,rk->ri", pmat, resid) + 2 * cfg.r_input * u_flat \
             + 2 * cfg.r_rate * ((u_flat @ d.T) - d0) @ d
 
-        # Constraint rows: the input box, then ORCA on the first move, then obstacles.
-        rows = [np.broadcast_to(np.eye(nv), (r, nv, nv))]
+        # Constraint rows C = [I; G]: the input box (identity, never formed), then G with
+        # ORCA on the first move and the obstacle half-planes.
+        rows = [np.zeros((r, 0, nv))]
         lo = [np.tile(model.input_lower, n)[None] - u_flat]
         hi = [np.tile(model.input_upper, n)[None] - u_flat]
         if orca is not None and len(orca[0]):
-            m = cfg.max_orca
+            m = self._rows_needed(orca[0], r, cfg.max_orca)
             c, b = self._padded(orca, r, m)
             # n . (p_1 - p_0) / dt <= b  ->  n . P_0 du / dt <= b - n . (p_bar_1 - p_0) / dt
             rows.append(np.einsum("rmi,riv->rmv", c, psens[:, 0]) / model.dt)
             lo.append(np.full((r, m), -np.inf))
             hi.append(b - np.einsum("rmi,ri->rm", c, p_bar[:, 0] - x0[:, :2]) / model.dt)
         if obstacles is not None and len(obstacles[0]):
-            m = cfg.max_obstacles
+            m = self._rows_needed(obstacles[0], r, cfg.max_obstacles)
             c, b = self._padded(obstacles, r, m)
             rows.append(np.einsum("rmi,rkiv->rkmv", c, psens).reshape(r, n * m, nv))
             lo.append(np.full((r, n * m), -np.inf))
             hi.append((b[:, None, :] - np.einsum("rmi,rki->rkm", c, p_bar)).reshape(r, n * m))
-        cmat = np.concatenate(rows, axis=1)
-        lo = np.broadcast_to(np.concatenate(lo, axis=1), (r, cmat.shape[1]))
+        gmat = np.concatenate(rows, axis=1)                    # (R, m_G, nv)
+        gmat_t = gmat.transpose(0, 2, 1)
+        lo = np.broadcast_to(np.concatenate(lo, axis=1), (r, nv + gmat.shape[1]))
         hi = np.concatenate(hi, axis=1)
 
+        def c_times(v):   # C v for (R, nv) -> (R, nv + m_G)
+            return np.concatenate([v, (gmat @ v[..., None])[..., 0]], axis=1)
+
+        def ct_times(w):  # C^T w for (R, nv + m_G) -> (R, nv)
+            return w[:, :nv] + (gmat_t @ w[:, nv:, None])[..., 0]
+
         # Batched ADMM (OSQP's iteration with fixed rho), warm-started duals when shapes agree.
+        # One batched matrix-vector product with the inverse per iteration (np.matmul, not
+        # einsum: BLAS-backed and much faster for these small blocks).
         rho, sigma, alpha = self.rho, self.sigma, self.alpha
-        kmat = h + sigma * np.eye(nv) + rho * (cmat.transpose(0, 2, 1) @ cmat)
+        kmat = h + (sigma + rho) * np.eye(nv) + rho * (gmat_t @ gmat)
         kinv = np.linalg.inv(kmat)
-        # Batched matrix products (np.matmul) rather than einsum: BLAS-backed, 10x faster.
-        kinv_ct = kinv @ cmat.transpose(0, 2, 1)              # (R, nv, m)
-        kinv_g = (kinv @ g[..., None])[..., 0]
         x = np.zeros((r, nv))
-        z = np.clip((cmat @ x[..., None])[..., 0], lo, hi)
+        z = np.clip(c_times(x), lo, hi)
         y = self._dual if self._dual is not None and self._dual.shape == z.shape \
             else np.zeros_like(z)
         for _ in range(self.iterations):
-            x_t = sigma * (kinv @ x[..., None])[..., 0] - kinv_g \
-                + (kinv_ct @ (rho * z - y)[..., None])[..., 0]
-            z_t = (cmat @ x_t[..., None])[..., 0]
+            x_t = (kinv @ (sigma * x - g + ct_times(rho * z - y))[..., None])[..., 0]
+            z_t = c_times(x_t)
             x = alpha * x_t + (1 - alpha) * x
             z_relax = alpha * z_t + (1 - alpha) * z
             z_new = np.clip(z_relax + y / rho, lo, hi)
             y = y + rho * (z_relax - z_new)
             z = z_new
         self._dual = y
-        cx = (cmat @ x[..., None])[..., 0]
+        cx = c_times(x)
         violation = np.maximum(np.maximum(lo - cx, cx - hi), 0.0).max(axis=1)
 
         u_new = np.clip(u_flat + x, np.tile(model.input_lower, n), np.tile(model.input_upper, n))
@@ -157,6 +165,11 @@ class FastDMPC:
         self.u_nominal = np.concatenate([u_new[:, 1:], u_new[:, -1:]], axis=1)
         self.u_prev = now
         return FastDMPCSolution(now, u_new, positions, violation)
+
+    @staticmethod
+    def _rows_needed(owner, r: int, cap: int) -> int:
+        """Rows per robot: the most any robot has, at most ``cap`` (padding costs time)."""
+        return int(min(cap, np.bincount(np.asarray(owner), minlength=r).max()))
 
     @staticmethod
     def _padded(planes, r: int, m: int) -> tuple[np.ndarray, np.ndarray]:
