@@ -13,7 +13,8 @@ rho C^T C`` is factorised once per control step for all robots (batched inverse)
 iterations are batched matrix-vector products, warm-started from the previous step.
 
 This prototype covers the differential-drive model; it is compared against the exact NLP
-in the tests.  An infeasible crowd simply leaves ADMM with a residual, never an exception.
+in the tests.  An infeasible crowd leaves ADMM with a residual, never an exception; a robot
+whose answer violates its rows by more than ``brake_residual`` brakes (and is counted).
 """
 
 from __future__ import annotations
@@ -34,6 +35,11 @@ class FastDMPCSolution:
     inputs: np.ndarray       # (R, N, n_u) planned inputs
     positions: np.ndarray    # (R, N, 2) linearised predicted positions 1..N
     primal_residual: np.ndarray  # (R,) max constraint violation of the QP answer
+    braked: np.ndarray       # (R,) robots whose QP answer violated its rows: they brake
+
+    @property
+    def n_braked(self) -> int:
+        return int(self.braked.sum())
 
 
 class FastDMPC:
@@ -41,12 +47,15 @@ class FastDMPC:
 
     def __init__(self, model: RobotModel, n_robots: int, config: DMPCConfig | None = None,
                  *, rho: float = 10.0, sigma: float = 1e-6, alpha: float = 1.6,
-                 iterations: int = 60) -> None:
+                 iterations: int = 60, brake_residual: float = 1e-2) -> None:
         if model.name != "differential_drive":
             raise NotImplementedError("the fast DMPC is written for differential drive only")
         self.model, self.cfg = model, config or DMPCConfig()
         self.n_robots = n_robots
         self.rho, self.sigma, self.alpha, self.iterations = rho, sigma, alpha, iterations
+        # A robot whose QP answer violates its rows by more than this brakes instead
+        # (v = omega = 0: it stays where it is, the safe action of a crowded robot).
+        self.brake_residual = brake_residual
         n, nu = self.cfg.horizon, model.n_u
         self.n_var = n * nu
         self.u_nominal = np.zeros((n_robots, n, nu))
@@ -160,11 +169,15 @@ class FastDMPC:
         u_new = np.clip(u_flat + x, np.tile(model.input_lower, n), np.tile(model.input_upper, n))
         u_new = u_new.reshape(r, n, nu)
         positions = p_bar + np.einsum("rkiv,rv->rki", psens, x)
+        braked = violation > self.brake_residual
+        if np.any(braked):
+            u_new[braked] = 0.0
+            positions[braked] = x0[braked, None, :2]
         now = u_new[:, 0].copy()
         # Next nominal: this plan shifted one step.
         self.u_nominal = np.concatenate([u_new[:, 1:], u_new[:, -1:]], axis=1)
         self.u_prev = now
-        return FastDMPCSolution(now, u_new, positions, violation)
+        return FastDMPCSolution(now, u_new, positions, violation, braked)
 
     @staticmethod
     def _rows_needed(owner, r: int, cap: int) -> int:

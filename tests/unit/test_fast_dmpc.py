@@ -52,3 +52,14 @@ def test_input_box_holds(model):
 def test_other_models_are_not_implemented():
     with pytest.raises(NotImplementedError, match="differential drive"):
         FastDMPC(model_for_robot(load_robot("ackermann")), 3)
+
+
+def test_a_robot_with_contradictory_rows_brakes_and_is_counted(model):
+    states = np.array([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    refs = states[:, None, :2] + np.linspace(0.1, 1.6, 16)[None, :, None] * [1.0, 0.0]
+    # Robot 0 must have v_x >= 1 and v_x <= -1 at once; robot 1 has no rows.
+    orca = (np.array([0, 0]), np.array([[-1.0, 0.0], [1.0, 0.0]]), np.array([-1.0, -1.0]))
+    sol = FastDMPC(model, 2).solve(states, refs, orca=orca)
+    assert list(sol.braked) == [True, False] and sol.n_braked == 1
+    np.testing.assert_array_equal(sol.u[0], [0.0, 0.0])
+    assert sol.u[1, 0] > 0.5  # the free robot still drives toward its waypoints
