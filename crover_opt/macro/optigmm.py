@@ -144,9 +144,13 @@ class MacroProblem:
 
     def max_cvar_violation(self, flows: np.ndarray) -> float:
         """``max(0, CVaR - epsilon)`` over obstacles and steps (INTERFACE.md section 2)."""
+        return self.violation(self.risk(flows)) if self.n_rows else 0.0
+
+    def violation(self, risk: RiskEvaluation) -> float:
+        """:meth:`max_cvar_violation` from an evaluation :meth:`risk` already made."""
         if self.n_rows == 0:
             return 0.0
-        return float(max(0.0, np.max(self.risk(flows).cvar) - self.epsilon))
+        return float(max(0.0, np.max(risk.cvar) - self.epsilon))
 
     def cvar_flow_gradients(self, flows: np.ndarray) -> np.ndarray:
         """Gradient of every row's CVaR in the flows, ``(h * N_o, n_flows)`` (eq. 26)."""
@@ -235,7 +239,8 @@ def stay_flows(flows: FlowPaths, gcs: GCSet) -> np.ndarray:
 
 
 def shifted_flows(flows: FlowPaths, gcs: GCSet, previous_flows: FlowPaths,
-                  previous_solution: np.ndarray) -> tuple[np.ndarray, int]:
+                  previous_solution: np.ndarray, *, stay: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, int]:
     """A warm start from the previous macro step's plan, shifted one step.
 
     A source component that is a GC of the previous plan's step k+1 continues along that
@@ -244,9 +249,11 @@ def shifted_flows(flows: FlowPaths, gcs: GCSet, previous_flows: FlowPaths,
     their weights.  Other components (outliers, or a continuation missing from the new
     paths) use :func:`stay_flows`.  Both marginals hold by construction.
 
-    Returns the flows and the number of source components that were continued.
+    ``stay`` may pass :func:`stay_flows` already computed for ``flows``.  Returns the flows
+    and the number of source components that were continued.
     """
-    stay = stay_flows(flows, gcs)
+    if stay is None:
+        stay = stay_flows(flows, gcs)
     paths = flows.paths
     h = flows.horizon
     index = {tuple(p): f for f, p in enumerate(paths.tolist())}
@@ -381,8 +388,7 @@ class _SubproblemQP:
             for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas"):
                 self.options.SetOption(sid, key, QP_TOLERANCE)
         if solver == "osqp":
-            from pydrake.solvers import OsqpSolver as _Osqp
-            sid = _Osqp.id()
+            sid = OsqpSolver.id()
             for key, value in (("eps_abs", 1e-9), ("eps_rel", 1e-9), ("max_iter", 40000)):
                 self.options.SetOption(sid, key, value)
 
@@ -441,11 +447,11 @@ class _SubproblemQP:
         return d, s
 
 
-def _start_excess(problem: MacroProblem, flows: np.ndarray) -> float:
+def _start_excess(problem: MacroProblem, risk: RiskEvaluation) -> float:
     """``max CVaR - (epsilon - ROW_MARGIN)``: positive when a start needs phase one."""
     if problem.n_rows == 0:
         return -np.inf
-    return float(np.max(problem.risk(flows).cvar) - (problem.epsilon - ROW_MARGIN))
+    return float(np.max(risk.cvar) - (problem.epsilon - ROW_MARGIN))
 
 
 def solve_optigmm(problem: MacroProblem, *, tau: float = 1e-2, gamma: float = 1.0,
@@ -457,7 +463,7 @@ def solve_optigmm(problem: MacroProblem, *, tau: float = 1e-2, gamma: float = 1.
 
     Parameters
     ----------
-    tau : proximal weight of (28a), in units of the largest flow cost
+    tau : proximal weight of (28a), with the flow costs normalised to [0, 1]
     gamma : step size in (0, 1]
     eta : stop when ``||F* - F_hat||_2 < eta`` (Alg. 2) ...
     objective_tol : ... or when an optimality step lowers the objective by less than this
@@ -472,22 +478,26 @@ def solve_optigmm(problem: MacroProblem, *, tau: float = 1e-2, gamma: float = 1.
     flows = problem.flows
     if initial_flows is not None:
         f_hat, start = np.clip(np.asarray(initial_flows, dtype=float), 0.0, None), "given"
+        risk = problem.risk(f_hat)
     else:
+        stay = stay_flows(flows, problem.gcs)
         candidates = []
         if warm_start is not None:
-            candidates.append((shifted_flows(flows, problem.gcs, *warm_start)[0], "warm"))
-        candidates.append((stay_flows(flows, problem.gcs), "stay"))
-        scored = [(_start_excess(problem, f), order, f, name)
-                  for order, (f, name) in enumerate(candidates)]
+            candidates.append((shifted_flows(flows, problem.gcs, *warm_start, stay=stay)[0],
+                               "warm"))
+        candidates.append((stay, "stay"))
+        scored = []
+        for order, (f, name) in enumerate(candidates):
+            r = problem.risk(f)
+            scored.append((_start_excess(problem, r), order, f, name, r))
         feasible = [c for c in scored if c[0] <= 0.0]
         # The first feasible candidate (warm before stay), else the least violating one.
-        _, _, f_hat, start = (min(feasible, key=lambda c: c[1]) if feasible
-                              else min(scored, key=lambda c: c[0]))
+        _, _, f_hat, start, risk = (min(feasible, key=lambda c: c[1]) if feasible
+                                    else min(scored, key=lambda c: c[0]))
     qp = _SubproblemQP(problem, tau, solver)
-    risk = problem.risk(f_hat)
     # The optimality QPs need ROW_MARGIN of room in every CVaR row; a start with less goes
     # through phase one first.
-    mode = "optimality" if _start_excess(problem, f_hat) <= 0.0 else "phase_one"
+    mode = "optimality" if _start_excess(problem, risk) <= 0.0 else "phase_one"
     objective_history = [problem.objective(f_hat)]
     cvar_history = [float(np.max(risk.cvar)) if problem.n_rows else -np.inf]
     step_history: list[float] = []
@@ -508,7 +518,7 @@ def solve_optigmm(problem: MacroProblem, *, tau: float = 1e-2, gamma: float = 1.
         step = float(np.linalg.norm(d))
         f_new = np.clip(f_hat + gamma * d, 0.0, None)
         risk_new = problem.risk(f_new)
-        violation_new = problem.max_cvar_violation(f_new)
+        violation_new = problem.violation(risk_new)
         iterations += 1
         step_history.append(step)
 
@@ -533,7 +543,7 @@ def solve_optigmm(problem: MacroProblem, *, tau: float = 1e-2, gamma: float = 1.
                 d = 0.5 * d
                 f_new = np.clip(f_hat + gamma * d, 0.0, None)
                 risk_new = problem.risk(f_new)
-                violation_new = problem.max_cvar_violation(f_new)
+                violation_new = problem.violation(risk_new)
                 if violation_new == 0.0:
                     break
             step = float(np.linalg.norm(d))
