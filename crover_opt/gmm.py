@@ -22,6 +22,7 @@ __all__ = [
     "interpolate_mixtures",
     "fit_gmm",
     "sqrtm_psd",
+    "gaussian_densities",
 ]
 
 # Weights must sum to one within this tolerance (the scenario contract uses the same).
@@ -39,6 +40,27 @@ def sqrtm_psd(matrix: np.ndarray) -> np.ndarray:
     vals, vecs = np.linalg.eigh(sym)
     root = np.sqrt(np.clip(vals, 0.0, None))
     return np.einsum("...ij,...j,...kj->...ik", vecs, root, vecs)
+
+
+def _mahalanobis_sq(points, means: np.ndarray, covariances: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Squared Mahalanobis distances ``(n, K)`` and Cholesky factors ``(K, d, d)``."""
+    x = np.atleast_2d(np.asarray(points, dtype=float))
+    chol = np.linalg.cholesky(covariances)
+    diff = x[:, None, :] - means[None, :, :]
+    # Solve L z = diff for each component: z = L^-1 diff, Mahalanobis^2 = |z|^2.
+    z = np.linalg.solve(chol[None, :, :, :], diff[..., None])[..., 0]
+    return np.einsum("nkd,nkd->nk", z, z), chol
+
+
+def gaussian_densities(points, means, covariances) -> np.ndarray:
+    """``N(x_i; mu_k, Sigma_k)`` for every point and Gaussian, ``(n, K)``."""
+    mu = np.atleast_2d(np.asarray(means, dtype=float))
+    cov = np.asarray(covariances, dtype=float).reshape(len(mu), mu.shape[1], mu.shape[1])
+    maha, chol = _mahalanobis_sq(points, mu, cov)
+    log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
+    log_norm = -0.5 * (mu.shape[1] * np.log(2 * np.pi) + log_det)
+    return np.exp(log_norm[None, :] - 0.5 * maha)
 
 
 def _check_covariances(covs: np.ndarray, name: str) -> None:
@@ -106,15 +128,7 @@ class GaussianMixture:
 
     def component_pdfs(self, points) -> np.ndarray:
         """Density of each component at each point, ``(n, K)`` (weights not applied)."""
-        x = np.atleast_2d(np.asarray(points, dtype=float))
-        chol = np.linalg.cholesky(self.covariances)  # (K, d, d)
-        diff = x[:, None, :] - self.means[None, :, :]  # (n, K, d)
-        # Solve L z = diff for each component: z = L^-1 diff, Mahalanobis = |z|^2.
-        z = np.linalg.solve(chol[None, :, :, :], diff[..., None])[..., 0]
-        maha = np.einsum("nkd,nkd->nk", z, z)
-        log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
-        log_norm = -0.5 * (self.dim * np.log(2 * np.pi) + log_det)
-        return np.exp(log_norm[None, :] - 0.5 * maha)
+        return gaussian_densities(points, self.means, self.covariances)
 
     def pdf(self, points) -> np.ndarray:
         """Mixture density at each point, ``(n,)``."""
@@ -122,11 +136,7 @@ class GaussianMixture:
 
     def mahalanobis(self, points) -> np.ndarray:
         """Mahalanobis distance of each point to each component, ``(n, K)``."""
-        x = np.atleast_2d(np.asarray(points, dtype=float))
-        chol = np.linalg.cholesky(self.covariances)
-        diff = x[:, None, :] - self.means[None, :, :]
-        z = np.linalg.solve(chol[None, :, :, :], diff[..., None])[..., 0]
-        return np.sqrt(np.einsum("nkd,nkd->nk", z, z))
+        return np.sqrt(_mahalanobis_sq(points, self.means, self.covariances)[0])
 
     def sample(self, n: int, *, seed: int | np.random.Generator | None = None) -> np.ndarray:
         """``n`` independent samples, ``(n, d)``; a seed makes them reproducible."""

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..errors import SolverError
 from ..geometry import Polygon, signed_distances, union_signed_distance
+from ..gmm import gaussian_densities
 
 __all__ = [
     "GCSet",
@@ -70,12 +71,7 @@ class GCSet:
 
     def component_pdfs(self, points) -> np.ndarray:
         """Density of every GC at every point, ``(n, G)``."""
-        x = np.atleast_2d(np.asarray(points, dtype=float))
-        inv = np.linalg.inv(self.covariances)
-        det = np.linalg.det(self.covariances)
-        diff = x[:, None, :] - self.means[None, :, :]
-        maha = np.einsum("ngi,gij,ngj->ng", diff, inv, diff)
-        return np.exp(-0.5 * maha) / (2 * np.pi * np.sqrt(det))[None, :]
+        return gaussian_densities(points, self.means, self.covariances)
 
 
 def grid_means(bounds, spacing: float) -> np.ndarray:
