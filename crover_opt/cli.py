@@ -1,6 +1,6 @@
 """The ``crover`` command line (INTERFACE.md section 2).
 
-Exit statuses: 0 success; 1 internal error (and, for now, a stage not implemented yet);
+Exit statuses: 0 success; 1 internal error (and a command not implemented yet);
 2 bad input, with a one-line ``error: ...`` on stderr and nothing written; 3 the run
 finished but the task failed.
 """
@@ -72,7 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--force", action="store_true", help="write into a non-empty --out DIR")
     run.add_argument("--max-macro-steps", type=_positive_int, metavar="K")
     run.add_argument("--max-time", type=_positive_float, metavar="T")
-    run.add_argument("--quiet", action="store_true")
+    run.add_argument("--max-wall-time", type=_positive_float, metavar="T",
+                     help="wall-clock bound in seconds (a partial run is written)")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--progress", action="store_true",
+                     help="a progress bar even when stderr is not a terminal")
 
     cross = sub.add_parser("crosscheck", help="OptiGMM against Ipopt on the macroscopic MPC")
     cross.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO")
@@ -127,12 +131,35 @@ def _load(args):
     return scenario
 
 
+def _default_out(scenario) -> Path:
+    from datetime import datetime, timezone
+
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    return Path("results") / "runs" / f"{scenario.name}-n{scenario.n_robots}-{stamp}"
+
+
 def _cmd_run(args) -> int:
-    _load(args)
+    from .sim.loop import LoopConfig, run_closed_loop
+    from .sim.record import write_run
+
+    scenario = _load(args)
     _check_out_dir(args.out, args.force)
-    raise NotImplementedYet("the planner is not implemented yet: the macroscopic stage "
-                            "works (see crover crosscheck), the microscopic controller and "
-                            "the closed loop do not exist yet")
+    out = args.out or _default_out(scenario)
+    config = LoopConfig(max_macro_steps=args.max_macro_steps, max_time=args.max_time,
+                        max_wall_time=args.max_wall_time,
+                        progress=not args.quiet and sys.stderr.isatty() or args.progress)
+    run = run_closed_loop(scenario, config)
+    paths = write_run(run, out)
+    m = run.metrics
+    dij = "n/a" if m["min_dij_m"] is None else f"{m['min_dij_m']:.3f} m"
+    dio = "n/a" if m["min_dio_m"] is None else f"{m['min_dio_m']:.3f} m"
+    print(f"{scenario.name}: {m['n_robots']} robots, {m['stopped']} after {m['macro_steps']} "
+          f"macro steps / {m['sim_time_s']:.1f} s simulated, reached "
+          f"{100 * m['reached_fraction']:.1f}%, min d_ij {dij}, min d_io {dio}, "
+          f"t {m['t_s']:.1f} s (t_p {m['t_p_s']:.1f} s, t_c {m['t_c_s']:.1f} s), "
+          f"solver failures {m['solver_failures']}")
+    print(f"results: {out}/ (picture: {paths.get('trajectories.png', 'not drawn')})")
+    return EXIT_OK if m["success"] else EXIT_TASK_FAILED
 
 
 def _cmd_crosscheck(args) -> int:

@@ -12,7 +12,7 @@ from matplotlib.patches import Ellipse  # noqa: E402
 from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
 
 __all__ = ["draw_obstacles", "draw_gmm", "draw_scenario", "plot_scenario",
-           "plot_macro_rollout"]
+           "plot_macro_rollout", "plot_run"]
 
 
 def draw_obstacles(ax, obstacles, *, show_pieces: bool = False) -> None:
@@ -90,3 +90,73 @@ def plot_macro_rollout(scenario, steps, path, *, every: int = 2) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def _gmm_from_record(record):
+    from .gmm import GaussianMixture
+
+    return GaussianMixture(np.asarray(record["weights"]), np.asarray(record["means"]),
+                           np.asarray(record["covariances"]))
+
+
+def plot_run(scenario, positions, plans, path, *, metrics=None, snapshots: int = 4,
+             max_paths: int = 400) -> None:
+    """A run drawn like the paper's Fig. 6: obstacles, start circles, end diamonds, paths,
+    and the swarm GMM at a few macro steps (ellipses at one standard deviation).
+
+    Parameters
+    ----------
+    positions : (T + 1, N, 2) recorded centres
+    plans : the ``plan.json`` records (a dict per macro step with ``state``)
+    max_paths : at most this many robots' paths are drawn (every robot's start and end is)
+    """
+    positions = np.asarray(positions)
+    fig, ax = plt.subplots(figsize=(7.5, 6))
+    draw_obstacles(ax, scenario.obstacles)
+    draw_gmm(ax, scenario.swarm.target, color="tab:green", n_std=2.0, alpha=0.15)
+    cmap = plt.get_cmap("viridis")
+    if plans:
+        picks = np.unique(np.linspace(0, len(plans) - 1, min(snapshots, len(plans)))
+                          .round().astype(int))
+        for i, k in enumerate(picks):
+            draw_gmm(ax, _gmm_from_record(plans[k]["state"]),
+                     color=cmap(i / max(1, len(picks) - 1)), n_std=1.0, alpha=0.3)
+    n = positions.shape[1]
+    shown = np.linspace(0, n - 1, min(n, max_paths)).round().astype(int)
+    stride = max(1, len(positions) // 400)
+    for i in shown:
+        ax.plot(positions[::stride, i, 0], positions[::stride, i, 1], color="tab:blue",
+                linewidth=0.4, alpha=0.5, zorder=3)
+    ax.scatter(positions[0, :, 0], positions[0, :, 1], s=10, facecolors="none",
+               edgecolors="tab:blue", linewidths=0.6, zorder=4, label="start")
+    ax.scatter(positions[-1, :, 0], positions[-1, :, 1], s=12, marker="D",
+               facecolors="none", edgecolors="tab:red", linewidths=0.6, zorder=5,
+               label="end")
+    xmin, xmax, ymin, ymax = scenario.workspace.bounds
+    ax.set_xlim(xmin, xmax)
+    ax.set_ylim(ymin, ymax)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    title = f"{scenario.name}: {n} robots"
+    if metrics:
+        dij, dio = metrics.get("min_dij_m"), metrics.get("min_dio_m")
+        title += (f", {metrics['stopped']} at {metrics['sim_time_s']:.0f} s, "
+                  f"reached {100 * metrics['reached_fraction']:.0f}%"
+                  + (f", min d_ij {dij:.2f} m" if dij is not None else "")
+                  + (f", min d_io {dio:.2f} m" if dio is not None else ""))
+    ax.set_title(title, fontsize=9)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    _save_atomically(fig, path, dpi=110)
+    plt.close(fig)
+
+
+def _save_atomically(fig, path, **kwargs) -> None:
+    import io
+
+    from .sim.record import atomic_write_bytes
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", **kwargs)
+    atomic_write_bytes(path, buffer.getvalue())

@@ -25,10 +25,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..geometry import signed_distances
-from ..gmm import GaussianMixture
+from ..gmm import GaussianMixture, sqrtm_psd
 
 __all__ = ["APFConfig", "attractive_potential", "attractive_gradient", "repulsive_potential",
-           "repulsive_gradient", "apf_waypoints"]
+           "repulsive_gradient", "apf_waypoints", "transport_targets"]
 
 
 @dataclass(frozen=True)
@@ -156,12 +156,72 @@ def repulsive_gradient(positions, radius: float, obstacles, cfg: APFConfig) -> n
     return grad
 
 
-def apf_waypoints(positions, mixtures, radius: float, obstacles, cfg: APFConfig
-                  ) -> np.ndarray:
+def transport_targets(positions, source: GaussianMixture, target: GaussianMixture,
+                      coupling: np.ndarray, *, max_offset: float = 2.0) -> np.ndarray:
+    """Where each robot goes when ``source`` is transported to ``target`` by ``coupling``.
+
+    The interpolated GMMs of section IV-A follow the W2 geodesic of each pair ``(i, j)``
+    the coupling moves mass along, whose optimal map is affine:
+    ``T_ij(x) = mu_j + A_ij (x - mu_i)``, ``A_ij = S_i^-1/2 (S_i^1/2 S_j S_i^1/2)^1/2 S_i^-1/2``.
+    A robot belongs to the source component of highest responsibility; the robots of
+    component ``i`` are split among its pairs in the proportions ``coupling[i, j]`` (largest
+    remainder), by a minimum-cost assignment of squared travel (scipy's
+    ``linear_sum_assignment``), so that each pair gets its share of the swarm.  Offsets beyond
+    ``max_offset`` standard deviations of their component are shortened to it: a robot that
+    fell behind is led back into its component rather than kept behind.
+
+    Returns ``(N, 2)`` end points.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    x = np.atleast_2d(np.asarray(positions, dtype=float))
+    coupling = np.asarray(coupling, dtype=float)
+    resp = source.component_pdfs(x) * source.weights
+    member = np.argmax(resp, axis=1)
+    out = x.copy()
+    for i in range(source.n_components):
+        robots = np.nonzero(member == i)[0]
+        if len(robots) == 0:
+            continue
+        row = coupling[i]
+        js = np.nonzero(row > 1e-12)[0]
+        if len(js) == 0:
+            continue
+        mi, si = source.means[i], source.covariances[i]
+        offset = x[robots] - mi
+        maha = np.sqrt(np.einsum("ni,ij,nj->n", offset, np.linalg.inv(si), offset))
+        offset *= np.minimum(1.0, max_offset / np.maximum(maha, 1e-12))[:, None]
+        r_half = sqrtm_psd(si)
+        r_inv = np.linalg.inv(r_half)
+        ends = np.empty((len(js), len(robots), 2))
+        for a, j in enumerate(js):
+            amap = r_inv @ sqrtm_psd(r_half @ target.covariances[j] @ r_half) @ r_inv
+            ends[a] = target.means[j] + offset @ amap.T
+        if len(js) == 1:
+            out[robots] = ends[0]
+            continue
+        share = row[js] / row[js].sum() * len(robots)
+        quota = np.floor(share).astype(int)
+        rest = len(robots) - quota.sum()
+        quota[np.argsort(-(share - quota), kind="stable")[:rest]] += 1
+        slot_pair = np.repeat(np.arange(len(js)), quota)
+        travel = np.sum((ends[slot_pair] - x[robots][None]) ** 2, axis=2)   # (slots, robots)
+        slots, who = linear_sum_assignment(travel)
+        out[robots[who]] = ends[slot_pair[slots], who]
+    return out
+
+
+def apf_waypoints(positions, mixtures, radius: float, obstacles, cfg: APFConfig,
+                  *, ends=None) -> np.ndarray:
     """Waypoints of eq. (11) for a sequence of interpolated mixtures, ``(S + 1, N, 2)``.
 
     ``x_ref(0)`` are the robots' positions; each step descends ``U`` of the next mixture,
-    every robot's move clipped to ``cfg.max_step``.
+    every robot's move clipped to ``cfg.max_step``.  With ``ends`` (from
+    :func:`transport_targets`) each step first advances every waypoint by ``1 / S`` of its
+    robot's transport displacement and then descends ``U``: the attractive term of a KDE
+    vanishes a few bandwidths away from the mixture, so on its own it cannot pull a robot
+    along a mixture that moves faster than that; the transport step carries the robot
+    along the geodesic and ``U`` corrects around it (spacing, obstacles, the mixture's shape).
 
     ``psi = cfg.step * pi * (h^2 + s^2)^2`` with ``s^2`` the mixture's mean variance: near
     the centre of one component of covariance ``s^2 I`` the attractive gradient is about
@@ -171,7 +231,10 @@ def apf_waypoints(positions, mixtures, radius: float, obstacles, cfg: APFConfig
     x = np.array(positions, dtype=float)
     out = [x.copy()]
     h2 = cfg.bandwidth**2
+    drift = None if ends is None else (np.asarray(ends, dtype=float) - x) / len(mixtures)
     for gmm in mixtures:
+        if drift is not None:
+            x = x + drift
         mean_var = float(gmm.weights @ np.trace(gmm.covariances, axis1=1, axis2=2)) / 2
         psi = cfg.step * np.pi * (h2 + mean_var) ** 2
         grad = attractive_gradient(x, gmm, cfg.bandwidth, cfg.cutoff) \

@@ -140,12 +140,13 @@ def test_non_empty_out_dir_is_refused(write_scenario, tmp_path, capsys):
     assert (out / "keep.txt").read_text() == "mine"
 
 
-def test_valid_scenario_reaches_the_planner_stub(write_scenario, tmp_path, capsys):
+def test_valid_scenario_runs_and_a_partial_run_is_written(write_scenario, tmp_path, capsys):
     out = tmp_path / "out"
-    assert main(["run", str(write_scenario(base_scenario())), "--out", str(out)]) == 1
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("error: the planner is not implemented yet") and "\n" not in err
-    assert not out.exists()
+    assert main(["run", str(write_scenario(base_scenario())), "--out", str(out), "--quiet",
+                 "--max-macro-steps", "1"]) == 3   # stopped early: the task failed
+    assert "results:" in capsys.readouterr().out
+    assert {p.name for p in out.iterdir()} == {"trajectories.npz", "metrics.json",
+                                               "plan.json", "trajectories.png"}
 
 
 # ---------------------------------------------------------------------- valid loading

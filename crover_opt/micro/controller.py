@@ -1,0 +1,138 @@
+"""One control step for the whole swarm (section IV-C.2): neighbours, ORCA, polytopes, DMPC.
+
+:class:`SwarmController` owns the per-robot DMPCs of a swarm and turns the robots' states,
+planar velocities and waypoint references into the inputs to apply now:
+
+1. neighbour search (k-d tree, at most ``max_neighbours`` per robot);
+2. ORCA half-planes of every (robot, neighbour) pair (``micro/orca.py``), on the first move;
+3. obstacle-free polytopes around each robot (``micro/polytopes.py``), at every predicted step;
+4. the DMPC of eq. (12): ``fast`` (one batched linearised QP for all robots,
+   ``micro/fast_dmpc.py``) or ``exact`` (one compiled Ipopt NLP per robot, ``micro/dmpc.py``).
+
+Both collision constraints use the radius inflated by ``safety_margin`` (a fraction of the
+radius): the QP predicts the first move with the linearised model, the robots move with the
+exact one, and the margin absorbs the difference.  A robot whose subproblem fails brakes and
+is counted in :attr:`StepReport.failures` (``solver_failures`` of metrics.json).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .dmpc import DMPCConfig, ExactDMPC
+from .fast_dmpc import FastDMPC
+from .models import RobotModel
+from .orca import neighbour_pairs, orca_half_planes
+from .polytopes import obstacle_half_planes
+
+__all__ = ["ControlConfig", "StepReport", "SwarmController", "FAST_MODELS"]
+
+FAST_MODELS = ("differential_drive",)
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    solver: str = "auto"            # "fast", "exact", or "auto" (fast where it exists)
+    orca_tau: float = 2.0           # ORCA time horizon, seconds
+    max_neighbours: int = 10        # RVO2's maxNeighbors
+    safety_margin: float = 0.1      # radius inflation of both collision constraints (fraction)
+    dmpc: DMPCConfig = field(default_factory=DMPCConfig)
+
+
+@dataclass
+class StepReport:
+    """What one control step cost and how many subproblems failed."""
+
+    failures: int = 0
+    times: dict = field(default_factory=lambda: dict.fromkeys(
+        ("neighbours", "orca", "polytopes", "dmpc"), 0.0))
+
+
+class SwarmController:
+    """The microscopic controller of ``n_robots`` robots of one model."""
+
+    def __init__(self, model: RobotModel, n_robots: int, obstacles, *,
+                 config: ControlConfig | None = None) -> None:
+        cfg = config or ControlConfig()
+        solver = cfg.solver
+        if solver == "auto":
+            solver = "fast" if model.name in FAST_MODELS else "exact"
+        if solver not in ("fast", "exact"):
+            raise ValueError(f"solver must be 'fast', 'exact' or 'auto', got {cfg.solver!r}")
+        if solver == "fast" and model.name not in FAST_MODELS:
+            raise NotImplementedError(f"the fast DMPC is not written for {model.name!r}; "
+                                      "use solver='exact'")
+        self.model, self.cfg, self.solver = model, cfg, solver
+        self.n_robots = n_robots
+        self.obstacles = tuple(obstacles)
+        self.safe_radius = model.radius * (1 + cfg.safety_margin)
+        horizon = cfg.dmpc.horizon
+        # Obstacles farther than a horizon's travel cannot be reached in this solve.
+        self.obstacle_reach = model.v_max * model.dt * horizon + 2 * self.safe_radius
+        self.neighbour_reach = 2 * self.safe_radius + 2 * model.v_max * cfg.orca_tau
+        if solver == "fast":
+            self._fast = FastDMPC(model, n_robots, cfg.dmpc)
+        else:
+            self._exact = [ExactDMPC(model, cfg.dmpc) for _ in range(n_robots)]
+
+    @property
+    def horizon(self) -> int:
+        return self.cfg.dmpc.horizon
+
+    def step(self, states, velocities, references, *, active=None) -> tuple[np.ndarray,
+                                                                          StepReport]:
+        """The inputs ``(R, n_u)`` for this control step.
+
+        Parameters
+        ----------
+        states : (R, n_x) current states
+        velocities : (R, 2) current planar velocities (for ORCA), m/s
+        references : (R, N, 2) waypoints for the predicted positions 1..N
+        active : optional (R,) bool, robots that take part (the others are still seen by
+            their neighbours as robots standing still)
+        """
+        report = StepReport()
+        x = np.asarray(states, dtype=float)
+        p = x[:, :2]
+        t0 = time.perf_counter()
+        pairs = neighbour_pairs(p, self.neighbour_reach, self.cfg.max_neighbours)
+        t1 = time.perf_counter()
+        planes = orca_half_planes(p, velocities, self.safe_radius, tau=self.cfg.orca_tau,
+                                  dt=self.model.dt, pairs=pairs)
+        t2 = time.perf_counter()
+        walls = obstacle_half_planes(p, self.safe_radius, self.obstacles, self.obstacle_reach)
+        t3 = time.perf_counter()
+        if self.solver == "fast":
+            sol = self._fast.solve(x, references, orca=(planes.owner, planes.normal,
+                                                        planes.offset),
+                                   obstacles=(walls.owner, walls.normal, walls.offset))
+            u = sol.u
+            failed = sol.braked
+        else:
+            u = np.empty((len(x), self.model.n_u))
+            failed = np.zeros(len(x), dtype=bool)
+            for i, ctl in enumerate(self._exact):
+                if active is not None and not active[i]:
+                    u[i] = self.model.hover_input()
+                    continue
+                sol = ctl.solve(x[i], references[i], orca=_rows(planes, i),
+                                obstacles=_rows(walls, i))
+                u[i] = sol.u
+                # A failed solve or a row the robot cannot keep: brake (the safe action).
+                if not np.isfinite(sol.slack) or sol.slack > 1e-3:
+                    u[i] = self.model.hover_input()
+                    failed[i] = True
+        if active is not None:
+            failed &= np.asarray(active, dtype=bool)
+        report.failures = int(failed.sum())
+        t4 = time.perf_counter()
+        report.times.update(neighbours=t1 - t0, orca=t2 - t1, polytopes=t3 - t2, dmpc=t4 - t3)
+        return u, report
+
+
+def _rows(planes, i: int):
+    mask = planes.owner == i
+    return planes.normal[mask], planes.offset[mask]
