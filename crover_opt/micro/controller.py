@@ -7,12 +7,15 @@ planar velocities and waypoint references into the inputs to apply now:
 2. ORCA half-planes of every (robot, neighbour) pair (``micro/orca.py``), on the first move;
 3. obstacle-free polytopes around each robot (``micro/polytopes.py``), at every predicted step;
 4. the DMPC of eq. (12): ``fast`` (one batched linearised QP for all robots,
-   ``micro/fast_dmpc.py``) or ``exact`` (one compiled Ipopt NLP per robot, ``micro/dmpc.py``).
+   ``micro/fast_dmpc.py``) or ``exact`` (one compiled Ipopt NLP per robot, ``micro/dmpc.py``);
+5. for differential drive, the exact first move checked against the rows
+   (``micro/safety.py``): the speed is clipped into the rows' interval.
 
 Both collision constraints use the radius inflated by ``safety_margin`` (a fraction of the
 radius): the QP predicts the first move with the linearised model, the robots move with the
-exact one, and the margin absorbs the difference.  A robot whose subproblem fails brakes and
-is counted in :attr:`StepReport.failures` (``solver_failures`` of metrics.json).
+exact one, and the margin absorbs the difference.  A robot whose subproblem fails (rows
+that admit no move, an Ipopt failure) takes the least-violating or braking move and is
+counted in :attr:`StepReport.failures` (``solver_failures`` of metrics.json).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from .fast_dmpc import FastDMPC
 from .models import RobotModel
 from .orca import neighbour_pairs, orca_half_planes
 from .polytopes import obstacle_half_planes
+from .safety import filter_first_move
 
 __all__ = ["ControlConfig", "StepReport", "SwarmController", "FAST_MODELS"]
 
@@ -46,9 +50,11 @@ class ControlConfig:
 class StepReport:
     """What one control step cost and how many subproblems failed."""
 
-    failures: int = 0
+    failures: int = 0          # robots whose rows admitted no move (least violation taken)
+    inaccurate: int = 0        # fast DMPC answers beyond the residual tolerance (filtered)
+    filtered: int = 0          # speeds the first-move filter changed
     times: dict = field(default_factory=lambda: dict.fromkeys(
-        ("neighbours", "orca", "polytopes", "dmpc"), 0.0))
+        ("neighbours", "orca", "polytopes", "dmpc", "filter"), 0.0))
 
 
 class SwarmController:
@@ -73,8 +79,11 @@ class SwarmController:
         # Obstacles farther than a horizon's travel cannot be reached in this solve.
         self.obstacle_reach = model.v_max * model.dt * horizon + 2 * self.safe_radius
         self.neighbour_reach = 2 * self.safe_radius + 2 * model.v_max * cfg.orca_tau
+        # Pairs that can touch within one move (the filter's buffered-Voronoi rows).
+        self.contact_reach = 2 * self.safe_radius + 2.5 * model.v_max * model.dt
         if solver == "fast":
-            self._fast = FastDMPC(model, n_robots, cfg.dmpc)
+            # No braking inside: the first-move filter below makes every answer safe.
+            self._fast = FastDMPC(model, n_robots, cfg.dmpc, brake_residual=np.inf)
         else:
             self._exact = [ExactDMPC(model, cfg.dmpc) for _ in range(n_robots)]
 
@@ -110,7 +119,8 @@ class SwarmController:
                                                         planes.offset),
                                    obstacles=(walls.owner, walls.normal, walls.offset))
             u = sol.u
-            failed = sol.braked
+            failed = np.zeros(len(x), dtype=bool)
+            report.inaccurate = int(np.sum(sol.primal_residual > 1e-2))
         else:
             u = np.empty((len(x), self.model.n_u))
             failed = np.zeros(len(x), dtype=bool)
@@ -125,11 +135,21 @@ class SwarmController:
                 if not np.isfinite(sol.slack) or sol.slack > 1e-3:
                     u[i] = self.model.hover_input()
                     failed[i] = True
+        t4 = time.perf_counter()
+        if self.model.name == "differential_drive":
+            close = neighbour_pairs(p, self.contact_reach)
+            u, changed, empty = filter_first_move(
+                x, u, self.model, radius=self.safe_radius,
+                orca=(planes.owner, planes.normal, planes.offset),
+                obstacles=(walls.owner, walls.normal, walls.offset), pairs=close)
+            failed |= empty
+            report.filtered = int(changed.sum())
         if active is not None:
             failed &= np.asarray(active, dtype=bool)
         report.failures = int(failed.sum())
-        t4 = time.perf_counter()
-        report.times.update(neighbours=t1 - t0, orca=t2 - t1, polytopes=t3 - t2, dmpc=t4 - t3)
+        t5 = time.perf_counter()
+        report.times.update(neighbours=t1 - t0, orca=t2 - t1, polytopes=t3 - t2, dmpc=t4 - t3,
+                            filter=t5 - t4)
         return u, report
 
 

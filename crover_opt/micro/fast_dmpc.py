@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dmpc import DMPCConfig
-from .models import RobotModel
+from .models import RobotModel, unicycle_step
 
 __all__ = ["FastDMPC", "FastDMPCSolution"]
 
@@ -47,12 +47,15 @@ class FastDMPC:
 
     def __init__(self, model: RobotModel, n_robots: int, config: DMPCConfig | None = None,
                  *, rho: float = 10.0, sigma: float = 1e-6, alpha: float = 1.6,
-                 iterations: int = 60, brake_residual: float = 1e-2) -> None:
+                 iterations: int = 60, brake_residual: float = 1e-2, check_every: int = 5,
+                 eps_abs: float = 1e-4, eps_rel: float = 1e-3) -> None:
         if model.name != "differential_drive":
             raise NotImplementedError("the fast DMPC is written for differential drive only")
         self.model, self.cfg = model, config or DMPCConfig()
         self.n_robots = n_robots
         self.rho, self.sigma, self.alpha, self.iterations = rho, sigma, alpha, iterations
+        self.check_every, self.eps_abs, self.eps_rel = check_every, eps_abs, eps_rel
+        self.last_iterations = 0
         # A robot whose QP answer violates its rows by more than this brakes instead
         # (v = omega = 0: it stays where it is, the safe action of a crowded robot).
         self.brake_residual = brake_residual
@@ -71,16 +74,12 @@ class FastDMPC:
         xs[:, 0] = x0
         sens = np.zeros((r, 3, self.n_var))
         pos_sens = np.empty((r, n, 2, self.n_var))
-        # CasADi's threaded map pays off only for large swarms (measured: slower at 25).
-        mode = ("thread", 2) if r >= 200 else ()
-        step = model.step.map(r, *mode)
-        jac = model.step_jacobians.map(r, *mode)
+        substeps = int(model.params.get("substeps", 4))
         for k in range(n):
-            a, b = jac(xs[:, k].T, u[:, k].T)
-            a = np.asarray(a).reshape(3, r, 3).transpose(1, 0, 2)
-            b = np.asarray(b).reshape(3, r, 2).transpose(1, 0, 2)
-            xs[:, k + 1] = np.asarray(step(xs[:, k].T, u[:, k].T)).T
-            sens = np.einsum("rij,rjv->riv", a, sens)
+            # The closed-form RK4 step (models.unicycle_step): A = I + [0 0 -dy; 0 0 dx; 0].
+            xs[:, k + 1], a, b = unicycle_step(xs[:, k], u[:, k], model.dt, substeps)
+            sens[:, 0] += a[:, 0, 2, None] * sens[:, 2]
+            sens[:, 1] += a[:, 1, 2, None] * sens[:, 2]
             sens[:, :, 2 * k:2 * k + 2] += b
             pos_sens[:, k] = sens[:, :2]
         return xs, pos_sens
@@ -147,21 +146,14 @@ class FastDMPC:
         # Batched ADMM (OSQP's iteration with fixed rho), warm-started duals when shapes agree.
         # One batched matrix-vector product with the inverse per iteration (np.matmul, not
         # einsum: BLAS-backed and much faster for these small blocks).
-        rho, sigma, alpha = self.rho, self.sigma, self.alpha
-        kmat = h + (sigma + rho) * np.eye(nv) + rho * (gmat_t @ gmat)
+        rho = self.rho
+        kmat = h + (self.sigma + rho) * np.eye(nv) + rho * (gmat_t @ gmat)
         kinv = np.linalg.inv(kmat)
         x = np.zeros((r, nv))
         z = np.clip(c_times(x), lo, hi)
         y = self._dual if self._dual is not None and self._dual.shape == z.shape \
             else np.zeros_like(z)
-        for _ in range(self.iterations):
-            x_t = (kinv @ (sigma * x - g + ct_times(rho * z - y))[..., None])[..., 0]
-            z_t = c_times(x_t)
-            x = alpha * x_t + (1 - alpha) * x
-            z_relax = alpha * z_t + (1 - alpha) * z
-            z_new = np.clip(z_relax + y / rho, lo, hi)
-            y = y + rho * (z_relax - z_new)
-            z = z_new
+        x, z, y, self.last_iterations = self._admm(h, kinv, g, gmat, lo, hi, x, z, y)
         self._dual = y
         cx = c_times(x)
         violation = np.maximum(np.maximum(lo - cx, cx - hi), 0.0).max(axis=1)
@@ -178,6 +170,54 @@ class FastDMPC:
         self.u_nominal = np.concatenate([u_new[:, 1:], u_new[:, -1:]], axis=1)
         self.u_prev = now
         return FastDMPCSolution(now, u_new, positions, violation, braked)
+
+    def _admm(self, h, kinv, g, gmat, lo, hi, x, z, y):
+        """Batched ADMM (OSQP's iteration, fixed rho) until every robot's QP has converged.
+
+        Every ``check_every`` iterations the primal residual ``|C x - z|`` and the dual
+        residual ``|H x + g + C^T y|`` of each robot are compared with OSQP's tolerances
+        (``eps_abs + eps_rel * scale``); robots that meet them leave the working set, so a
+        step costs what its hardest robots need, at most ``iterations``.  Returns the
+        iterates and the iterations the hardest robot took.
+        """
+        nv = x.shape[1]
+        rho, sigma, alpha = self.rho, self.sigma, self.alpha
+        work = np.arange(len(x))
+        done = 0
+        k_w, g_w, c_w, lo_w, hi_w = kinv, g, gmat, lo, hi
+        x_w, z_w, y_w = x, z, y
+        while done < self.iterations and len(work):
+            ct_w = c_w.transpose(0, 2, 1)
+            for _ in range(min(self.check_every, self.iterations - done)):
+                rhs = sigma * x_w - g_w + (rho * z_w - y_w)[:, :nv] \
+                    + (ct_w @ (rho * z_w - y_w)[:, nv:, None])[..., 0]
+                x_t = (k_w @ rhs[..., None])[..., 0]
+                z_t = np.concatenate([x_t, (c_w @ x_t[..., None])[..., 0]], axis=1)
+                x_w = alpha * x_t + (1 - alpha) * x_w
+                z_relax = alpha * z_t + (1 - alpha) * z_w
+                z_new = np.clip(z_relax + y_w / rho, lo_w, hi_w)
+                y_w = y_w + rho * (z_relax - z_new)
+                z_w = z_new
+            done += self.check_every
+            x[work], z[work], y[work] = x_w, z_w, y_w
+            cx = np.concatenate([x_w, (c_w @ x_w[..., None])[..., 0]], axis=1)
+            primal = np.abs(cx - z_w).max(axis=1)
+            cty = y_w[:, :nv] + (ct_w @ y_w[:, nv:, None])[..., 0]
+            hx = (h[work] @ x_w[..., None])[..., 0]
+            dual = np.abs(hx + g_w + cty).max(axis=1)
+            scale_p = np.maximum(np.abs(cx).max(axis=1), np.abs(z_w).max(axis=1))
+            scale_d = np.maximum.reduce([np.abs(hx).max(axis=1), np.abs(g_w).max(axis=1),
+                                         np.abs(cty).max(axis=1)])
+            open_ = (primal > self.eps_abs + self.eps_rel * scale_p) | \
+                (dual > self.eps_abs + self.eps_rel * scale_d)
+            if not np.any(open_):
+                break
+            if open_.mean() < 0.75:   # compact the working set when it pays
+                work = work[open_]
+                k_w, g_w, c_w = kinv[work], g[work], gmat[work]
+                lo_w = np.broadcast_to(lo, z.shape)[work]
+                hi_w, x_w, z_w, y_w = hi[work], x[work], z[work], y[work]
+        return x, z, y, min(done, self.iterations)
 
     @staticmethod
     def _rows_needed(owner, r: int, cap: int) -> int:

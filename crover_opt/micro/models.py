@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RobotModel", "differential_drive", "ackermann", "quadrotor", "model_for_robot"]
+__all__ = ["RobotModel", "differential_drive", "ackermann", "quadrotor", "model_for_robot",
+           "unicycle_step"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,7 +124,49 @@ def differential_drive(*, radius: float, v_max: float, omega_max: float, dt: flo
         input_lower=np.array([-v_max, -omega_max]), input_upper=np.array([v_max, omega_max]),
         state_lower=np.full(3, -np.inf), state_upper=np.full(3, np.inf),
         dynamics=f, step=step, step_jacobians=jac, dt=dt, radius=radius, v_max=v_max,
-        params={"omega_max": omega_max, **params})
+        params={"omega_max": omega_max, "substeps": substeps, **params})
+
+
+def unicycle_step(states, inputs, dt: float, substeps: int):
+    """The differential-drive RK4 step and its Jacobians in closed form, vectorised.
+
+    With ``theta' = omega`` constant over the step, RK4 integrates ``theta`` exactly and each
+    substep's ``x, y`` increments are Simpson's rule on ``v cos(theta), v sin(theta)``:
+    over ``S`` substeps of ``h = dt / S``,
+
+        dx = v h / 6 sum_q c_q cos(theta + omega h q / 2),  q = 0..2S,  c = 1, 4, 2, 4, ..., 4, 1
+
+    (``dy`` with ``sin``).  This is the same map as :attr:`RobotModel.step` of
+    :func:`differential_drive` (to rounding; tested), at numpy speed for a whole swarm.
+
+    Returns ``x_next (R, 3)``, ``A (R, 3, 3)``, ``B (R, 3, 2)``.
+    """
+    x = np.asarray(states, dtype=float)
+    u = np.asarray(inputs, dtype=float)
+    h = dt / substeps
+    q = np.arange(2 * substeps + 1)
+    c = np.where(q % 2 == 1, 4.0, 2.0)
+    c[0] = c[-1] = 1.0
+    c *= h / 6
+    tq = h * q / 2                                               # (Q,)
+    phase = x[:, 2:3] + u[:, 1:2] * tq                           # (R, Q)
+    cos_sum = np.cos(phase) @ c
+    sin_sum = np.sin(phase) @ c
+    v = u[:, 0]
+    dx, dy = v * cos_sum, v * sin_sum
+    nxt = np.c_[x[:, 0] + dx, x[:, 1] + dy, x[:, 2] + u[:, 1] * dt]
+    r = len(x)
+    a = np.zeros((r, 3, 3))
+    a[:, 0, 0] = a[:, 1, 1] = a[:, 2, 2] = 1.0
+    a[:, 0, 2] = -dy
+    a[:, 1, 2] = dx
+    b = np.zeros((r, 3, 2))
+    b[:, 0, 0] = cos_sum
+    b[:, 1, 0] = sin_sum
+    b[:, 0, 1] = -v * (np.sin(phase) @ (c * tq))
+    b[:, 1, 1] = v * (np.cos(phase) @ (c * tq))
+    b[:, 2, 1] = dt
+    return nxt, a, b
 
 
 def ackermann(*, radius: float, v_max: float, wheelbase: float, steering_max: float,

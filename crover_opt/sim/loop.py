@@ -112,6 +112,8 @@ class RunResult:
     outliers: list                     # EstGMM's outlier count per macro step
     control_times: dict                # seconds per part of the control steps
     control_steps: int
+    qp_inaccurate: int = 0             # fast DMPC answers beyond tolerance (then filtered)
+    filtered: int = 0                  # robot-steps whose speed the safety filter changed
     metrics: dict = field(default_factory=dict)
 
     @property
@@ -215,7 +217,9 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
     velocity = np.zeros((n, 2))
     plans, outliers = [], []
     failures = 0
-    control_times = dict.fromkeys(("apf", "neighbours", "orca", "polytopes", "dmpc"), 0.0)
+    control_times = dict.fromkeys(("apf", "neighbours", "orca", "polytopes", "dmpc", "filter"),
+                                  0.0)
+    inaccurate = filtered = 0
     control_steps = 0
     stopped = None
     macro_steps = 0
@@ -272,6 +276,8 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
                     for key, value in report.times.items():
                         control_times[key] += value
                     failures += report.failures
+                    inaccurate += report.inaccurate
+                    filtered += report.filtered
                     if faults.solver_failure_rate > 0:
                         injected = moving & (fail_rng.random(n) < faults.solver_failure_rate)
                         u[injected] = model.hover_input()
@@ -319,7 +325,8 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
         dt=dt, radius=model.radius, stopped=stopped, macro_steps=macro_steps,
         t_s=time.perf_counter() - wall0, t_p_s=t_p, t_c_s=t_c, solver_failures=failures,
         plans=plans, stuck=stuck, outliers=outliers, control_times=control_times,
-        control_steps=control_steps)
+        control_steps=control_steps, qp_inaccurate=inaccurate,
+        filtered=filtered)
     run.metrics = run_metrics(run, setup_s=setup_s, kappa=planner.gcs.kappa
                               if hasattr(planner.gcs, "kappa") else kappa)
     return run
@@ -351,6 +358,8 @@ def run_metrics(run: RunResult, *, setup_s: float = 0.0, kappa=None) -> dict:
         "D_mean_m": traj["D_mean_m"], "min_dij_m": traj["min_dij_m"],
         "min_dio_m": traj["min_dio_m"], "E_mean": traj["E_mean"],
         "solver_failures": int(run.solver_failures),
+        "qp_inaccurate": int(run.qp_inaccurate),
+        "filtered_moves": int(run.filtered),
         "stuck_robots": int(run.stuck.sum()),
         "estgmm_outliers_max": int(max(run.outliers, default=0)),
         "estgmm_outliers_last": int(run.outliers[-1]) if run.outliers else 0,

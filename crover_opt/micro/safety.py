@@ -1,0 +1,144 @@
+"""A last check of the move a robot is about to make, against its collision rows.
+
+The DMPC imposes ORCA and the obstacle polytopes on the *linearised* first move, and the
+batched ADMM answers to a tolerance; the robot moves with the exact model.  For a
+differential-drive robot the exact first move is linear in the forward speed: with the
+turn rate ``omega`` fixed, ``theta(t) = theta_0 + omega t`` does not depend on ``v``, and the
+RK4 step of ``x' = v cos(theta), y' = v sin(theta)`` is ``p_1 = p_0 + v d(theta_0, omega)``
+exactly.  So every collision row of the first move becomes a bound on one number,
+
+    ORCA       n . (v d) / dt <= b            ->   (n . d) v <= b
+    polytope   n . (p_0 + v d) <= b           ->   (n . d) v <= b - n . p_0,
+
+and the speed closest to the DMPC's that satisfies all of them (and ``|v| <= v_max``) is an
+interval clip.  ORCA assumes robots that can take any velocity; a differential-drive robot
+can only move along its heading, so ORCA's rows may admit no speed at all.  The guarantee
+therefore rests on rows that standing still always keeps (see :func:`filter_first_move`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["filter_first_move"]
+
+
+def _padded(owner, rows_a, rows_c, r: int):
+    """(R, m) arrays of per-robot rows ``a v <= c`` (unused entries: ``0 v <= 1``)."""
+    owner = np.asarray(owner)
+    if len(owner) == 0:
+        return np.zeros((r, 0)), np.ones((r, 0))
+    order = np.argsort(owner, kind="stable")
+    owner = owner[order]
+    start = np.searchsorted(owner, np.arange(r))
+    rank = np.arange(len(owner)) - start[owner]
+    m = int(rank.max()) + 1
+    a = np.zeros((r, m))
+    c = np.ones((r, m))
+    a[owner, rank] = rows_a[order]
+    c[owner, rank] = rows_c[order]
+    return a, c
+
+
+def _interval(a, c, v_max):
+    """Per robot the speeds ``v`` in ``[-v_max, v_max]`` with ``a v <= c`` for every row."""
+    tiny = 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = c / a
+    upper = np.minimum(v_max, np.where(a > tiny, ratio, np.inf).min(axis=1, initial=np.inf))
+    lower = np.maximum(-v_max, np.where(a < -tiny, ratio, -np.inf).max(axis=1,
+                                                                       initial=-np.inf))
+    flat_ok = np.all((np.abs(a) > tiny) | (c >= 0), axis=1)
+    return lower, upper, (lower <= upper) & flat_ok
+
+
+def filter_first_move(states, inputs, model, *, radius: float, orca=None, obstacles=None,
+                      pairs=None, candidates: int = 41) -> tuple[np.ndarray, np.ndarray,
+                                                                  np.ndarray]:
+    """Differential drive: the forward speeds nearest the planned ones that keep the rows.
+
+    Two kinds of rows:
+
+    * hard, kept whenever possible: the obstacle polytopes and, for every pair closer than
+      ``2 radius + 2 v_max dt``, the buffered-Voronoi row (Zhou et al. 2017) ``n_ij . (p_1 -
+      p_0) >= -max(0, d_ij - 2 radius) / 2`` with ``n_ij`` the unit vector from ``j`` to
+      ``i``: when both robots keep it, their distance after the move is at least
+      ``min(d_ij, 2 radius)``.  A polytope row the robot already violates is relaxed to "no
+      closer".  So standing still keeps every hard row, and the hard set is never empty;
+    * soft: ORCA, kept when some speed in the hard interval allows it, otherwise the speed
+      in the hard interval that violates ORCA least.
+
+    Parameters
+    ----------
+    states : (R, 3) current states
+    inputs : (R, 2) planned ``(v, omega)``
+    model : the differential-drive :class:`~crover_opt.micro.models.RobotModel`
+    radius : the (inflated) radius the rows keep
+    orca : ``(owner, normal, offset)`` velocity half-planes ``n . v <= b``
+    obstacles : ``(owner, normal, offset)`` position half-planes ``n . p <= b``
+    pairs : ``(i, j)`` ordered neighbour pairs for the buffered-Voronoi rows (both orders)
+
+    Returns
+    -------
+    inputs : (R, 2) with the speeds replaced
+    changed : (R,) bool, robots whose speed the filter changed (by more than 1e-9 m/s)
+    infeasible : (R,) bool, robots whose hard rows admit no speed (least violation taken;
+        only possible when a robot starts inside a margin)
+    """
+    if model.name != "differential_drive":
+        raise NotImplementedError("the first-move filter is exact for differential drive only")
+    x = np.asarray(states, dtype=float)
+    u = np.array(inputs, dtype=float)
+    r, dt = len(x), model.dt
+    p0 = x[:, :2]
+    unit = np.c_[np.ones(r), u[:, 1]]
+    d = np.asarray(model.step.map(r)(x.T, unit.T)).T[:, :2] - p0       # (R, 2)
+    v_max = model.input_upper[0]
+
+    hard_a, hard_c = [np.zeros((r, 0))], [np.ones((r, 0))]
+    if obstacles is not None and len(obstacles[0]):
+        owner, normal, offset = (np.asarray(v) for v in obstacles)
+        now = np.einsum("ki,ki->k", normal, p0[owner])
+        a, c = _padded(owner, np.einsum("ki,ki->k", normal, d[owner]),
+                       np.maximum(offset, now) - now, r)
+        hard_a.append(a)
+        hard_c.append(c)
+    if pairs is not None and len(pairs[0]):
+        i, j = (np.asarray(v) for v in pairs)
+        rel = p0[i] - p0[j]
+        dist = np.maximum(np.linalg.norm(rel, axis=1), 1e-12)
+        n = rel / dist[:, None]
+        a, c = _padded(i, -np.einsum("ki,ki->k", n, d[i]),
+                       np.maximum(dist - 2 * radius, 0.0) / 2, r)
+        hard_a.append(a)
+        hard_c.append(c)
+    a_h = np.concatenate(hard_a, axis=1)
+    c_h = np.concatenate(hard_c, axis=1)
+    lo_h, hi_h, ok_h = _interval(a_h, c_h, v_max)
+
+    planned = u[:, 0].copy()
+    speed = np.clip(planned, lo_h, hi_h)
+    if orca is not None and len(orca[0]):
+        owner, normal, offset = (np.asarray(v) for v in orca)
+        # scaled by dt: metres of the first move
+        a_s, c_s = _padded(owner, np.einsum("ki,ki->k", normal, d[owner]), offset * dt, r)
+        lo_s, hi_s, ok_s = _interval(a_s, c_s, v_max)
+        lo, hi = np.maximum(lo_h, lo_s), np.minimum(hi_h, hi_s)
+        both = ok_h & ok_s & (lo <= hi)
+        speed[both] = np.clip(planned[both], lo[both], hi[both])
+        soft_only = ok_h & ~both
+        if np.any(soft_only):   # ORCA conflicts with the hard rows: violate it least
+            k = np.nonzero(soft_only)[0]
+            t = np.linspace(0.0, 1.0, candidates)[None]
+            trial = lo_h[k, None] + t * (hi_h[k] - lo_h[k])[:, None]            # (B, K)
+            viol = (a_s[k, None, :] * trial[:, :, None] - c_s[k, None, :]).max(axis=2)
+            best = np.argmin(viol + 1e-9 * np.abs(trial - planned[k, None]), axis=1)
+            speed[k] = trial[np.arange(len(k)), best]
+    if not np.all(ok_h):
+        k = np.nonzero(~ok_h)[0]
+        trial = np.linspace(-v_max, v_max, 2 * candidates + 1)[None].repeat(len(k), 0)
+        viol = (a_h[k, None, :] * trial[:, :, None] - c_h[k, None, :]).max(axis=2)
+        best = np.argmin(viol + 1e-9 * np.abs(trial), axis=1)
+        speed[k] = trial[np.arange(len(k)), best]
+    u[:, 0] = speed
+    return u, np.abs(speed - planned) > 1e-9, ~ok_h
