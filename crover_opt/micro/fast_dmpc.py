@@ -48,7 +48,8 @@ class FastDMPC:
     def __init__(self, model: RobotModel, n_robots: int, config: DMPCConfig | None = None,
                  *, rho: float = 10.0, sigma: float = 1e-6, alpha: float = 1.6,
                  iterations: int = 60, brake_residual: float = 1e-2, check_every: int = 5,
-                 eps_abs: float = 1e-4, eps_rel: float = 1e-3) -> None:
+                 eps_abs: float = 1e-4, eps_rel: float = 1e-3, threads: int | None = None,
+                 parallel_min_robots: int = 200, move_blocks=(1, 1, 1, 1, 4)) -> None:
         if model.name != "differential_drive":
             raise NotImplementedError("the fast DMPC is written for differential drive only")
         self.model, self.cfg = model, config or DMPCConfig()
@@ -56,11 +57,16 @@ class FastDMPC:
         self.rho, self.sigma, self.alpha, self.iterations = rho, sigma, alpha, iterations
         self.check_every, self.eps_abs, self.eps_rel = check_every, eps_abs, eps_rel
         self.last_iterations = 0
+        import os
+
+        self.threads = threads if threads is not None else min(2, os.cpu_count() or 1)
+        self.parallel_min_robots = parallel_min_robots
         # A robot whose QP answer violates its rows by more than this brakes instead
         # (v = omega = 0: it stays where it is, the safe action of a crowded robot).
         self.brake_residual = brake_residual
         n, nu = self.cfg.horizon, model.n_u
         self.n_var = n * nu
+        self._blocking = self._blocking_matrix(n, nu, move_blocks)
         self.u_nominal = np.zeros((n_robots, n, nu))
         self.u_prev = np.zeros((n_robots, nu))
         self._dual = None
@@ -101,7 +107,12 @@ class FastDMPC:
         u_nom = self.u_nominal
         xs, psens = self._rollout(x0, u_nom)
         p_bar = xs[:, 1:, :2]                                   # (R, N, 2)
-        pmat = psens.reshape(r, 2 * n, nv)                      # (R, 2N, nv)
+        # Move blocking: the QP's variables are the corrections of the input blocks,
+        # du = E du_b (E copies each block's value to its steps).
+        e = self._blocking
+        nb = e.shape[1]
+        psens_b = psens @ e                                     # (R, N, 2, nb)
+        pmat = psens_b.reshape(r, 2 * n, nb)                    # (R, 2N, nb)
         resid = (p_bar - ref).reshape(r, 2 * n)
 
         # Input-rate matrix D (shared): (D u)_k = u_k - u_{k-1}, u_{-1} = u_prev.
@@ -109,33 +120,38 @@ class FastDMPC:
         u_flat = u_nom.reshape(r, nv)
         d0 = np.zeros((r, nv))
         d0[:, :nu] = self.u_prev
-        h = 2 * cfg.q_track * (pmat.transpose(0, 2, 1) @ pmat) \
-            + 2 * cfg.r_input * np.eye(nv) + 2 * cfg.r_rate * (d.T @ d)
-        g = 2 * cfg.q_track * np.einsum("rki,rk->ri", pmat, resid) + 2 * cfg.r_input * u_flat \
-            + 2 * cfg.r_rate * ((u_flat @ d.T) - d0) @ d
+        reg = e.T @ (2 * cfg.r_input * np.eye(nv) + 2 * cfg.r_rate * (d.T @ d)) @ e
+        h = 2 * cfg.q_track * (pmat.transpose(0, 2, 1) @ pmat) + reg
+        g = 2 * cfg.q_track * np.einsum("rki,rk->ri", pmat, resid) \
+            + (2 * cfg.r_input * u_flat + 2 * cfg.r_rate * ((u_flat @ d.T) - d0) @ d) @ e
 
-        # Constraint rows C = [I; G]: the input box (identity, never formed), then G with
-        # ORCA on the first move and the obstacle half-planes.
-        rows = [np.zeros((r, 0, nv))]
-        lo = [np.tile(model.input_lower, n)[None] - u_flat]
-        hi = [np.tile(model.input_upper, n)[None] - u_flat]
+        # Constraint rows C = [I; G]: the input box (identity, never formed: each block's
+        # bound is the tightest over its steps), then G with ORCA on the first move and the
+        # obstacle half-planes.
+        rows = [np.zeros((r, 0, nb))]
+        lo_full = np.tile(model.input_lower, n)[None] - u_flat
+        hi_full = np.tile(model.input_upper, n)[None] - u_flat
+        member = e.astype(bool)
+        lo = [np.stack([lo_full[:, member[:, b]].max(axis=1) for b in range(nb)], axis=1)]
+        hi = [np.stack([hi_full[:, member[:, b]].min(axis=1) for b in range(nb)], axis=1)]
         if orca is not None and len(orca[0]):
             m = self._rows_needed(orca[0], r, cfg.max_orca)
             c, b = self._padded(orca, r, m)
             # n . (p_1 - p_0) / dt <= b  ->  n . P_0 du / dt <= b - n . (p_bar_1 - p_0) / dt
-            rows.append(np.einsum("rmi,riv->rmv", c, psens[:, 0]) / model.dt)
+            rows.append(np.einsum("rmi,riv->rmv", c, psens_b[:, 0]) / model.dt)
             lo.append(np.full((r, m), -np.inf))
             hi.append(b - np.einsum("rmi,ri->rm", c, p_bar[:, 0] - x0[:, :2]) / model.dt)
         if obstacles is not None and len(obstacles[0]):
             m = self._rows_needed(obstacles[0], r, cfg.max_obstacles)
             c, b = self._padded(obstacles, r, m)
-            rows.append(np.einsum("rmi,rkiv->rkmv", c, psens).reshape(r, n * m, nv))
+            rows.append(np.einsum("rmi,rkiv->rkmv", c, psens_b).reshape(r, n * m, nb))
             lo.append(np.full((r, n * m), -np.inf))
             hi.append((b[:, None, :] - np.einsum("rmi,rki->rkm", c, p_bar)).reshape(r, n * m))
-        gmat = np.concatenate(rows, axis=1)                    # (R, m_G, nv)
+        gmat = np.concatenate(rows, axis=1)                    # (R, m_G, nb)
         gmat_t = gmat.transpose(0, 2, 1)
-        lo = np.broadcast_to(np.concatenate(lo, axis=1), (r, nv + gmat.shape[1]))
+        lo = np.concatenate(lo, axis=1)
         hi = np.concatenate(hi, axis=1)
+        nv = nb   # from here on the QP is in the blocked variables
 
         def c_times(v):   # C v for (R, nv) -> (R, nv + m_G)
             return np.concatenate([v, (gmat @ v[..., None])[..., 0]], axis=1)
@@ -146,21 +162,37 @@ class FastDMPC:
         # Batched ADMM (OSQP's iteration with fixed rho), warm-started duals when shapes agree.
         # One batched matrix-vector product with the inverse per iteration (np.matmul, not
         # einsum: BLAS-backed and much faster for these small blocks).
-        rho = self.rho
-        kmat = h + (self.sigma + rho) * np.eye(nv) + rho * (gmat_t @ gmat)
-        kinv = np.linalg.inv(kmat)
-        x = np.zeros((r, nv))
-        z = np.clip(c_times(x), lo, hi)
-        y = self._dual if self._dual is not None and self._dual.shape == z.shape \
-            else np.zeros_like(z)
-        x, z, y, self.last_iterations = self._admm(h, kinv, g, gmat, lo, hi, x, z, y)
+        # Robots whose unconstrained optimum -H^-1 g keeps every row are solved exactly
+        # (most of a swarm in the open); only the others need ADMM.
+        x = -np.linalg.solve(h, g[..., None])[..., 0]
+        cx = c_times(x)
+        free = np.all((cx >= lo - 1e-9) & (cx <= hi + 1e-9), axis=1)
+        z = np.clip(cx, lo, hi)
+        y = np.zeros_like(z)
+        if self._dual is not None and self._dual.shape == z.shape:
+            y[~free] = self._dual[~free]
+        self.last_iterations = 0
+        self.last_admm_robots = int((~free).sum())
+        if not np.all(free):
+            bound = np.nonzero(~free)[0]
+            h_b, g_b, c_b = h[bound], g[bound], gmat[bound]
+            kinv = np.linalg.inv(h_b + (self.sigma + self.rho) * np.eye(nv)
+                                 + self.rho * (c_b.transpose(0, 2, 1) @ c_b))
+            lo_b = np.broadcast_to(lo, z.shape)[bound]
+            x_b = np.zeros((len(bound), nv))
+            z_b = np.clip(np.concatenate([x_b, np.zeros((len(bound), c_b.shape[1]))], axis=1),
+                          lo_b, hi[bound])
+            x_b, z_b, y_b, self.last_iterations = self._admm_parallel(
+                h_b, kinv, g_b, c_b, lo_b, hi[bound], x_b, z_b, y[bound])
+            x[bound], z[bound], y[bound] = x_b, z_b, y_b
         self._dual = y
         cx = c_times(x)
         violation = np.maximum(np.maximum(lo - cx, cx - hi), 0.0).max(axis=1)
 
-        u_new = np.clip(u_flat + x, np.tile(model.input_lower, n), np.tile(model.input_upper, n))
+        u_new = np.clip(u_flat + x @ e.T, np.tile(model.input_lower, n),
+                        np.tile(model.input_upper, n))
         u_new = u_new.reshape(r, n, nu)
-        positions = p_bar + np.einsum("rkiv,rv->rki", psens, x)
+        positions = p_bar + np.einsum("rkiv,rv->rki", psens_b, x)
         braked = violation > self.brake_residual
         if np.any(braked):
             u_new[braked] = 0.0
@@ -170,6 +202,46 @@ class FastDMPC:
         self.u_nominal = np.concatenate([u_new[:, 1:], u_new[:, -1:]], axis=1)
         self.u_prev = now
         return FastDMPCSolution(now, u_new, positions, violation, braked)
+
+    @staticmethod
+    def _blocking_matrix(n: int, nu: int, move_blocks) -> np.ndarray:
+        """E (n nu, n_blocks nu): block lengths ``move_blocks``, the last one repeated until
+        the horizon is covered; ``None`` gives one block per step (no blocking)."""
+        lengths, covered = [], 0
+        pattern = list(move_blocks) if move_blocks else [1]
+        while covered < n:
+            size = pattern[len(lengths)] if len(lengths) < len(pattern) else pattern[-1]
+            size = min(size, n - covered)
+            lengths.append(size)
+            covered += size
+        e = np.zeros((n * nu, len(lengths) * nu))
+        step = 0
+        for b, size in enumerate(lengths):
+            for k in range(step, step + size):
+                e[k * nu:(k + 1) * nu, b * nu:(b + 1) * nu] = np.eye(nu)
+            step += size
+        return e
+
+    def _admm_parallel(self, h, kinv, g, gmat, lo, hi, x, z, y):
+        """:meth:`_admm` on independent halves of the robots in ``threads`` threads (numpy
+        releases the GIL in its batched products; the robots' QPs do not interact)."""
+        if self.threads <= 1 or len(x) < self.parallel_min_robots:
+            return self._admm(h, kinv, g, gmat, lo, hi, x, z, y)
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = self.__dict__.get("_pool")
+        if pool is None:
+            pool = self._pool = ThreadPoolExecutor(self.threads)
+        lo = np.broadcast_to(lo, z.shape)
+        bounds = np.linspace(0, len(x), self.threads + 1).round().astype(int)
+        parts = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        jobs = [pool.submit(self._admm, h[i], kinv[i], g[i], gmat[i], lo[i], hi[i],
+                            x[i].copy(), z[i].copy(), y[i].copy()) for i in parts]
+        iterations = 0
+        for i, job in zip(parts, jobs, strict=True):
+            x[i], z[i], y[i], its = job.result()
+            iterations = max(iterations, its)
+        return x, z, y, iterations
 
     def _admm(self, h, kinv, g, gmat, lo, hi, x, z, y):
         """Batched ADMM (OSQP's iteration, fixed rho) until every robot's QP has converged.
@@ -184,6 +256,7 @@ class FastDMPC:
         rho, sigma, alpha = self.rho, self.sigma, self.alpha
         work = np.arange(len(x))
         done = 0
+        lo = np.broadcast_to(lo, z.shape)
         k_w, g_w, c_w, lo_w, hi_w = kinv, g, gmat, lo, hi
         x_w, z_w, y_w = x, z, y
         while done < self.iterations and len(work):
@@ -215,7 +288,7 @@ class FastDMPC:
             if open_.mean() < 0.75:   # compact the working set when it pays
                 work = work[open_]
                 k_w, g_w, c_w = kinv[work], g[work], gmat[work]
-                lo_w = np.broadcast_to(lo, z.shape)[work]
+                lo_w = lo[work]
                 hi_w, x_w, z_w, y_w = hi[work], x[work], z[work], y[work]
         return x, z, y, min(done, self.iterations)
 
