@@ -122,14 +122,20 @@ class SwarmController:
             failed = np.zeros(len(x), dtype=bool)
             report.inaccurate = int(np.sum(sol.primal_residual > 1e-2))
         else:
+            # Buffered-Voronoi rows (see micro/safety.py) join the polytope rows of the
+            # exact NLP: each robot plans inside its half of the gap to every close
+            # neighbour, which keeps robots of any model apart when all of them keep it.
+            close = neighbour_pairs(p, self.contact_reach)
+            walls = _with_voronoi_rows(walls, p, close, self.safe_radius)
             u = np.empty((len(x), self.model.n_u))
             failed = np.zeros(len(x), dtype=bool)
             for i, ctl in enumerate(self._exact):
                 if active is not None and not active[i]:
                     u[i] = self.model.hover_input()
                     continue
-                sol = ctl.solve(x[i], references[i], orca=_rows(planes, i),
-                                obstacles=_rows(walls, i))
+                sol = ctl.solve(x[i], references[i],
+                                orca=_rows(planes, i, np.zeros(2), self.cfg.dmpc.max_orca),
+                                obstacles=_rows(walls, i, p[i], self.cfg.dmpc.max_obstacles))
                 u[i] = sol.u
                 # A failed solve or a row the robot cannot keep: brake (the safe action).
                 if not np.isfinite(sol.slack) or sol.slack > 1e-3:
@@ -153,6 +159,27 @@ class SwarmController:
         return u, report
 
 
-def _rows(planes, i: int):
+def _with_voronoi_rows(walls, p, pairs, radius):
+    """``walls`` plus ``-n_ij . p <= -n_ij . p_i + max(0, d_ij - 2 radius) / 2`` per pair."""
+    from .polytopes import ObstaclePlanes
+
+    i, j = pairs
+    if len(i) == 0:
+        return walls
+    rel = p[i] - p[j]
+    dist = np.maximum(np.linalg.norm(rel, axis=1), 1e-12)
+    n = rel / dist[:, None]
+    offset = -np.einsum("ki,ki->k", n, p[i]) + np.maximum(dist - 2 * radius, 0.0) / 2
+    return ObstaclePlanes(np.concatenate([walls.owner, i]), np.concatenate([walls.normal, -n]),
+                          np.concatenate([walls.offset, offset]))
+
+
+def _rows(planes, i: int, at: np.ndarray, cap: int):
+    """Robot ``i``'s rows ``n . q <= b``, at most ``cap``: those with the least room at
+    ``at`` (the current position for position rows, zero for velocity rows)."""
     mask = planes.owner == i
-    return planes.normal[mask], planes.offset[mask]
+    normal, offset = planes.normal[mask], planes.offset[mask]
+    if len(offset) > cap:
+        keep = np.argsort(offset - normal @ at, kind="stable")[:cap]
+        normal, offset = normal[keep], offset[keep]
+    return normal, offset

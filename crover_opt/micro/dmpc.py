@@ -78,6 +78,8 @@ class ExactDMPC:
         for k in range(n):
             err = x[0:2, k + 1] - ref[:, k]
             cost += cfg.q_track * ca.sumsqr(err) + cfg.r_input * ca.sumsqr(u[:, k] - hover)
+            if model.name == "quadrotor":   # hold the flight altitude (planar waypoints)
+                cost += cfg.q_track * (x[2, k + 1] - model.params["altitude"]) ** 2
             cost += cfg.r_rate * ca.sumsqr(u[:, k] - (u_prev if k == 0 else u[:, k - 1]))
             opti.subject_to(x[:, k + 1] == model.step(x[:, k], u[:, k]))
             opti.subject_to(opti.bounded(model.input_lower, u[:, k], model.input_upper))

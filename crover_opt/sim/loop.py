@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..gmm import GaussianMixture, interpolate_mixtures
+from ..gmm import GaussianMixture, interpolate_mixtures, w2_mixture
 from ..macro.estimation import initial_gmm
 from ..macro.planner import MacroPlanner
 from ..micro.apf import APFConfig, apf_waypoints, transport_targets
@@ -44,7 +44,8 @@ from ..micro.dmpc import DMPCConfig
 from ..micro.models import model_for_robot
 from .metrics import arrived, trajectory_metrics
 
-__all__ = ["Faults", "LoopConfig", "RunResult", "run_closed_loop", "apf_config_for"]
+__all__ = ["Faults", "LoopConfig", "RunResult", "run_closed_loop", "apf_config_for",
+           "first_transport", "graph_step_targets"]
 
 
 @dataclass(frozen=True)
@@ -85,6 +86,7 @@ class LoopConfig:
     max_wall_time: float | None = None     # wall-clock seconds; None: unbounded
     arrival_fraction: float = 1.0          # the swarm has arrived when this share has
     apf_period: float = 0.5                # macro-step seconds per APF iteration (eq. 11)
+    straggler_mahalanobis: float = 3.0     # robots farther from every component follow C
     control: ControlConfig | None = None   # None: from the scenario's [controller]
     apf: APFConfig | None = None           # None: apf_config_for(scenario)
     faults: Faults = field(default_factory=Faults)
@@ -158,6 +160,32 @@ def first_transport(problem, result) -> tuple[np.ndarray, GaussianMixture]:
     nxt = GaussianMixture(w / w.sum(), problem.gcs.means[gcs[keep]],
                           problem.gcs.covariances[gcs[keep]])
     return coupling / coupling.sum(), nxt
+
+
+def graph_step_targets(points, graph) -> np.ndarray:
+    """One hop along the transport graph toward the target for robots far from the swarm.
+
+    A robot that no component of the swarm's mixture accounts for (a straggler) is planned
+    for individually: from its GC (the one of highest density at the robot, as in EstGMM)
+    it heads for the neighbour of least ``W2^2 + min_n Q(., n)`` (edge cost plus Dijkstra
+    cost-to-go, the terms of eq. 9a), i.e. the next GC of its shortest path to the target;
+    a robot more than a transport radius from its own GC's mean first goes there.  The
+    graph's edges are collision-free segments, so the robot is led around obstacles that
+    the straight pull of the APF would push it against.
+    """
+    gcs = graph.gcs
+    p = np.atleast_2d(points)
+    here = np.argmax(gcs.component_pdfs(p), axis=1)
+    to_go = graph.terminal_cost.min(axis=1)
+    out = np.empty_like(p)
+    for k, g in enumerate(here):
+        if np.linalg.norm(p[k] - gcs.means[g]) > graph.radius:
+            out[k] = gcs.means[g]
+            continue
+        nbrs = graph.indices[graph.indptr[g]:graph.indptr[g + 1]]
+        cost = graph.edge_cost[graph.indptr[g]:graph.indptr[g + 1]] + to_go[nbrs]
+        out[k] = gcs.means[nbrs[np.argmin(cost)]]
+    return out
 
 
 def _reference(waypoints: np.ndarray, period: float, times: np.ndarray) -> np.ndarray:
@@ -243,6 +271,10 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
                 problem, result = planner.plan(state)
                 failures += result.failures
                 coupling, planned = first_transport(problem, result)
+                final = planner.at_target(planned)
+                if final:   # the last approach: into the target mixture itself
+                    planned = scenario.swarm.target
+                    coupling = w2_mixture(state, planned)[1]
                 t_p += time.perf_counter() - t0
                 # lines 5-6: interpolated GMMs and APF waypoints
                 t0 = time.perf_counter()
@@ -250,6 +282,9 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
                             for s in range(1, n_apf + 1)]
                 p_now = measured(states[:, :2])
                 ends = transport_targets(p_now, state, planned, coupling)
+                stray = state.mahalanobis(p_now).min(axis=1) > cfg.straggler_mahalanobis
+                if np.any(stray):
+                    ends[stray] = graph_step_targets(p_now[stray], planner.graph)
                 waypoints = apf_waypoints(p_now, mixtures, model.radius,
                                           scenario.convex_obstacles, apf, ends=ends)
                 dt_apf = time.perf_counter() - t0
@@ -311,7 +346,8 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
                     break
                 # line 10: EstGMM from the robots' positions
                 t0 = time.perf_counter()
-                est = planner.estimate(measured(states[:, :2]), planner.next_state(result))
+                est = planner.estimate(measured(states[:, :2]),
+                                       planned if final else planner.next_state(result))
                 state = est.gmm
                 outliers.append(est.n_outliers)
                 t_p += time.perf_counter() - t0

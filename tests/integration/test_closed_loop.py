@@ -1,0 +1,170 @@
+"""The closed loop (Alg. 3) end to end: arrival, safety, metrics, determinism, faults.
+
+The metrics of metrics.json are recomputed here from trajectories.npz by brute force and
+independent geometry (shapely distances, all pairs, explicit loops), not by the package's
+own metric code.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import shapely
+
+from crover_opt.cli import main
+from crover_opt.scenario import load_scenario
+from crover_opt.sim.loop import Faults, LoopConfig, run_closed_loop
+from tests.conftest import base_scenario
+
+
+def brute_force_metrics(positions, dt, radius, scenario) -> dict:
+    """INTERFACE.md section 4's trajectory metrics, the slow obvious way."""
+    t1, n = positions.shape[:2]
+    steps = np.diff(positions, axis=0)
+    lengths = [sum(float(np.hypot(*steps[t, i])) for t in range(t1 - 1)) for i in range(n)]
+    min_dij = np.inf
+    for frame in positions:
+        d = np.linalg.norm(frame[:, None] - frame[None], axis=2)
+        d[np.diag_indices(n)] = np.inf
+        min_dij = min(min_dij, d.min() - 2 * radius)
+    polygons = [shapely.Polygon(o.vertices) for o in scenario.obstacles]
+    min_dio = np.inf
+    points = shapely.points(positions.reshape(-1, 2))
+    for poly in polygons:
+        dist = shapely.distance(poly.exterior, points)
+        inside = shapely.contains(poly, points)
+        min_dio = min(min_dio, float(np.where(inside, -dist, dist).min()) - radius)
+    energy = sum(float(np.sum(steps[t, i] ** 2)) / dt**2
+                 for t in range(t1 - 1) for i in range(n)) / (2 * n)
+    target = scenario.swarm.target
+    end = positions[-1]
+    reached = []
+    for p in end:
+        maha = [np.sqrt((p - m) @ np.linalg.solve(c, p - m))
+                for m, c in zip(target.means, target.covariances, strict=True)]
+        reached.append(min(maha) <= scenario.swarm.reach_mahalanobis)
+    return {"D_mean_m": float(np.mean(lengths)), "min_dij_m": float(min_dij),
+            "min_dio_m": float(min_dio), "E_mean": energy,
+            "reached_fraction": float(np.mean(reached))}
+
+
+def check_run_folder(out, scenario) -> dict:
+    metrics = json.loads((out / "metrics.json").read_text())
+    with np.load(out / "trajectories.npz") as data:
+        positions, dt, radius = data["positions"], float(data["dt"]), float(data["radius"])
+    assert positions.dtype == np.float64 and positions.ndim == 3
+    assert positions.shape[1] == metrics["n_robots"]
+    reference = brute_force_metrics(positions, dt, radius, scenario)
+    for key, value in reference.items():
+        assert metrics[key] == pytest.approx(value, rel=1e-9, abs=1e-9), key
+    assert metrics["sim_time_s"] == pytest.approx((len(positions) - 1) * dt)
+    plan = json.loads((out / "plan.json").read_text())
+    # one record per planned step (an interrupted step was planned but not finished)
+    assert len(plan["macro_steps"]) - metrics["macro_steps"] in (0, 1)
+    assert (out / "trajectories.png").stat().st_size > 10_000
+    return metrics
+
+
+@pytest.fixture(scope="module")
+def tiny_path(tmp_path_factory):
+    from tests.conftest import dump_toml
+
+    path = tmp_path_factory.mktemp("scen") / "tiny.toml"
+    path.write_text(dump_toml(base_scenario()))
+    return path
+
+
+def test_tiny_scenario_arrives_without_contact_and_metrics_match(tiny_path, tmp_path, capsys):
+    out = tmp_path / "run"
+    status = main(["run", str(tiny_path), "--out", str(out), "--quiet"])
+    printed = capsys.readouterr().out
+    assert status == 0, printed
+    assert str(out) in printed
+    metrics = check_run_folder(out, load_scenario(tiny_path))
+    assert metrics["success"] and metrics["stopped"] == "arrived"
+    assert metrics["reached_fraction"] == 1.0
+    assert metrics["min_dij_m"] >= 0 and metrics["min_dio_m"] >= 0
+    assert metrics["t_s"] >= metrics["t_p_s"] + metrics["t_c_s"] > 0
+    for key in ("scenario", "n_robots", "seed", "alpha", "kappa", "macro_steps",
+                "solver_failures"):
+        assert key in metrics
+
+
+def test_same_scenario_and_seed_give_identical_trajectories(tiny_path):
+    scenario = load_scenario(tiny_path)
+    runs = [run_closed_loop(scenario, LoopConfig(max_macro_steps=3)) for _ in range(2)]
+    assert runs[0].positions.shape == runs[1].positions.shape
+    assert np.array_equal(runs[0].positions, runs[1].positions)
+    other = run_closed_loop(load_scenario(tiny_path, seed=4), LoopConfig(max_macro_steps=1))
+    assert not np.array_equal(other.positions[0], runs[0].positions[0])
+
+
+def test_stuck_robots_are_outliers_and_the_others_arrive(write_scenario):
+    data = base_scenario()
+    data["swarm"]["robots"] = 20
+    scenario = load_scenario(write_scenario(data))
+    faults = Faults(stuck_fraction=0.05)        # 1 of 20 robots never moves
+    run = run_closed_loop(scenario, LoopConfig(faults=faults, arrival_fraction=0.95))
+    m = run.metrics
+    assert m["stuck_robots"] == 1
+    assert m["stopped"] == "arrived" and m["reached_fraction"] >= 0.95
+    assert m["min_dij_m"] >= 0 and m["min_dio_m"] >= 0
+    stuck = np.nonzero(run.stuck)[0]
+    assert np.array_equal(run.positions[-1, stuck], run.positions[0, stuck])
+    assert m["estgmm_outliers_max"] >= 1          # EstGMM saw the robot left behind
+    assert m["estgmm_outliers_last"] >= 1
+
+
+def test_injected_solver_failures_are_counted_and_recovered(tiny_path):
+    scenario = load_scenario(tiny_path)
+    run = run_closed_loop(scenario, LoopConfig(faults=Faults(solver_failure_rate=0.05,
+                                                             position_noise=0.02)))
+    m = run.metrics
+    assert m["solver_failures"] > 0
+    assert m["stopped"] == "arrived"
+    assert m["min_dij_m"] >= 0 and m["min_dio_m"] >= 0
+
+
+def test_wall_time_bound_writes_a_partial_run(tiny_path, tmp_path):
+    scenario = load_scenario(tiny_path)
+    run = run_closed_loop(scenario, LoopConfig(max_wall_time=1.0))
+    assert run.metrics["stopped"] == "max_wall_time" and not run.metrics["success"]
+    assert len(run.positions) >= 2
+
+
+def test_sim_time_bound_is_a_failed_task(tiny_path, tmp_path):
+    out = tmp_path / "run"
+    assert main(["run", str(tiny_path), "--out", str(out), "--quiet", "--max-time", "3"]) == 3
+    metrics = check_run_folder(out, load_scenario(tiny_path))
+    assert metrics["stopped"] == "max_time" and metrics["success"] is False
+    assert metrics["sim_time_s"] == pytest.approx(3.0)
+
+
+def test_ctrl_c_writes_the_partial_run(tmp_path):
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "crover_opt.cli", "run", "scenario1",
+                             "--out", str(out), "--progress"], stderr=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True, env=env)
+    # Wait until the loop runs (the progress bar shows a macro step), then interrupt.
+    deadline = time.time() + 120
+    seen = ""
+    while time.time() < deadline:
+        chunk = proc.stderr.read(200)
+        seen += chunk
+        if "k=0" in seen or not chunk:
+            break
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 3, stderr[-2000:]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["stopped"] == "interrupted" and metrics["success"] is False
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]   # no temporary files
+    check_run_folder(out, load_scenario("scenario1"))
