@@ -169,22 +169,30 @@ def graph_step_targets(points, graph) -> np.ndarray:
     for individually: from its GC (the one of highest density at the robot, as in EstGMM)
     it heads for the neighbour of least ``W2^2 + min_n Q(., n)`` (edge cost plus Dijkstra
     cost-to-go, the terms of eq. 9a), i.e. the next GC of its shortest path to the target;
-    a robot more than a transport radius from its own GC's mean first goes there.  The
-    graph's edges are collision-free segments, so the robot is led around obstacles that
-    the straight pull of the APF would push it against.
+    a robot more than a transport radius from its own GC's mean first goes toward it.  Half
+    of the robot's offset from its GC's mean is kept, so that the stragglers of one GC do
+    not all aim at one point.  The graph's edges are collision-free segments, so the robot
+    is led around obstacles that the straight pull of the APF would push it against.
     """
     gcs = graph.gcs
     p = np.atleast_2d(points)
     here = np.argmax(gcs.component_pdfs(p), axis=1)
     to_go = graph.terminal_cost.min(axis=1)
-    out = np.empty_like(p)
+    out = p.copy()
     for k, g in enumerate(here):
-        if np.linalg.norm(p[k] - gcs.means[g]) > graph.radius:
-            out[k] = gcs.means[g]
+        offset = p[k] - gcs.means[g]
+        if np.linalg.norm(offset) > graph.radius:
+            out[k] = gcs.means[g] + 0.5 * offset
             continue
         nbrs = graph.indices[graph.indptr[g]:graph.indptr[g + 1]]
         cost = graph.edge_cost[graph.indptr[g]:graph.indptr[g + 1]] + to_go[nbrs]
-        out[k] = gcs.means[nbrs[np.argmin(cost)]]
+        cost[nbrs == g] = np.inf            # staying always ties with the best hop
+        best = int(np.argmin(cost))
+        if not np.isfinite(cost[best]) or to_go[nbrs[best]] >= to_go[g]:
+            out[k] = gcs.means[g] + 0.5 * offset      # at the bottom of the cost-to-go
+            continue
+        # Half the offset kept: stragglers of one GC do not all aim at one point.
+        out[k] = gcs.means[nbrs[best]] + 0.5 * offset
     return out
 
 

@@ -53,3 +53,37 @@ def test_fast_dmpc_control_step(benchmark, n_robots, with_rows):
 
     sol = benchmark.pedantic(step, rounds=3, warmup_rounds=1)
     benchmark.extra_info.update(robots=len(x), max_residual=float(sol.primal_residual.max()))
+
+
+@pytest.mark.parametrize("n_robots", [25, 100, 250, 1000])
+def test_swarm_control_step(benchmark, n_robots):
+    """Issue 4's figure: one whole control step (neighbour search, ORCA, polytopes, the
+    batched QPs, the first-move filter) for N differential-drive robots, with the share of
+    each part and the time per robot in extra_info."""
+    from crover_opt.geometry import Polygon
+    from crover_opt.micro.controller import SwarmController
+
+    model = model_for_robot(load_robot("differential_drive"), dt=0.1)
+    rng = np.random.default_rng(0)
+    side = 2.0 * np.sqrt(n_robots)  # about 4 m^2 per robot
+    obstacle = [Polygon.from_vertices([[0.4 * side, 0.4 * side], [0.6 * side, 0.4 * side],
+                                       [0.6 * side, 0.6 * side], [0.4 * side, 0.6 * side]])]
+    x = np.c_[rng.uniform(0, side, (3 * n_robots, 2)), rng.uniform(-3, 3, 3 * n_robots)]
+    x = x[obstacle[0].signed_distance(x[:, :2])[0] > 0.5][:n_robots]
+    refs = x[:, None, :2] + np.linspace(0.1, 1.6, 16)[None, :, None] * [1.0, 0.0]
+    v = np.c_[np.cos(x[:, 2]), np.sin(x[:, 2])] * 0.5
+    ctl = SwarmController(model, len(x), obstacle)
+    reports = []
+
+    def step():
+        u, report = ctl.step(x, v, refs)
+        reports.append(report)
+        return u
+
+    benchmark.pedantic(step, rounds=5, warmup_rounds=1)
+    total = {k: float(np.mean([r.times[k] for r in reports])) for k in reports[0].times}
+    whole = sum(total.values())
+    benchmark.extra_info.update(
+        robots=len(x), ms_per_robot=1e3 * whole / len(x),
+        shares={k: round(v / whole, 3) for k, v in total.items()},
+        failures=int(sum(r.failures for r in reports)))
