@@ -212,7 +212,7 @@ def transport_targets(positions, source: GaussianMixture, target: GaussianMixtur
 
 
 def apf_waypoints(positions, mixtures, radius: float, obstacles, cfg: APFConfig,
-                  *, ends=None) -> np.ndarray:
+                  *, ends=None, carrier=None) -> np.ndarray:
     """Waypoints of eq. (11) for a sequence of interpolated mixtures, ``(S + 1, N, 2)``.
 
     ``x_ref(0)`` are the robots' positions; each step descends ``U`` of the next mixture,
@@ -222,6 +222,8 @@ def apf_waypoints(positions, mixtures, radius: float, obstacles, cfg: APFConfig,
     vanishes a few bandwidths away from the mixture, so on its own it cannot pull a robot
     along a mixture that moves faster than that; the transport step carries the robot
     along the geodesic and ``U`` corrects around it (spacing, obstacles, the mixture's shape).
+    ``carrier`` ``(S + 1, N, 2)`` generalises ``ends`` to any path per robot (step ``s``
+    advances by ``carrier[s] - carrier[s - 1]``), e.g. a polyline through the GCs of C.
 
     ``psi = cfg.step * pi * (h^2 + s^2)^2`` with ``s^2`` the mixture's mean variance: near
     the centre of one component of covariance ``s^2 I`` the attractive gradient is about
@@ -231,10 +233,13 @@ def apf_waypoints(positions, mixtures, radius: float, obstacles, cfg: APFConfig,
     x = np.array(positions, dtype=float)
     out = [x.copy()]
     h2 = cfg.bandwidth**2
-    drift = None if ends is None else (np.asarray(ends, dtype=float) - x) / len(mixtures)
-    for gmm in mixtures:
+    if carrier is None and ends is not None:
+        t = np.linspace(0.0, 1.0, len(mixtures) + 1)[:, None, None]
+        carrier = x[None] + t * (np.asarray(ends, dtype=float) - x)[None]
+    drift = None if carrier is None else np.diff(np.asarray(carrier, dtype=float), axis=0)
+    for s, gmm in enumerate(mixtures):
         if drift is not None:
-            x = x + drift
+            x = x + drift[s]
         mean_var = float(gmm.weights @ np.trace(gmm.covariances, axis1=1, axis2=2)) / 2
         psi = cfg.step * np.pi * (h2 + mean_var) ** 2
         grad = attractive_gradient(x, gmm, cfg.bandwidth, cfg.cutoff) \

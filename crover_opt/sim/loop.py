@@ -45,7 +45,7 @@ from ..micro.models import model_for_robot
 from .metrics import arrived, trajectory_metrics
 
 __all__ = ["Faults", "LoopConfig", "RunResult", "run_closed_loop", "apf_config_for",
-           "first_transport", "graph_step_targets"]
+           "first_transport", "graph_paths"]
 
 
 @dataclass(frozen=True)
@@ -115,6 +115,7 @@ class RunResult:
     control_times: dict                # seconds per part of the control steps
     control_steps: int
     qp_inaccurate: int = 0             # fast DMPC answers beyond tolerance (then filtered)
+    t_est_s: float = 0.0               # the EM and EstGMM part of t_p
     filtered: int = 0                  # robot-steps whose speed the safety filter changed
     metrics: dict = field(default_factory=dict)
 
@@ -162,38 +163,50 @@ def first_transport(problem, result) -> tuple[np.ndarray, GaussianMixture]:
     return coupling / coupling.sum(), nxt
 
 
-def graph_step_targets(points, graph) -> np.ndarray:
-    """One hop along the transport graph toward the target for robots far from the swarm.
+def graph_paths(points, graph, budget: float, n_steps: int) -> np.ndarray:
+    """Paths along the transport graph toward the target for robots far from the swarm.
 
     A robot that no component of the swarm's mixture accounts for (a straggler) is planned
     for individually: from its GC (the one of highest density at the robot, as in EstGMM)
-    it heads for the neighbour of least ``W2^2 + min_n Q(., n)`` (edge cost plus Dijkstra
-    cost-to-go, the terms of eq. 9a), i.e. the next GC of its shortest path to the target;
-    a robot more than a transport radius from its own GC's mean first goes toward it.  Half
-    of the robot's offset from its GC's mean is kept, so that the stragglers of one GC do
-    not all aim at one point.  The graph's edges are collision-free segments, so the robot
-    is led around obstacles that the straight pull of the APF would push it against.
+    it follows the successors of least ``W2^2 + min_n Q(., n)`` (edge cost plus Dijkstra
+    cost-to-go, the terms of eq. 9a), i.e. its shortest path to the target in C, for
+    ``budget`` metres (what the robot can drive in one macro step).  Half of the robot's
+    offset from its GC's mean is kept, so that the stragglers of one GC do not all aim at
+    one point.  The graph's edges are collision-free segments, so the robot is led around
+    obstacles that the straight pull of the APF would push it against.
+
+    Returns the paths sampled at ``n_steps + 1`` evenly spaced arc lengths,
+    ``(n_steps + 1, n, 2)``.
     """
     gcs = graph.gcs
     p = np.atleast_2d(points)
     here = np.argmax(gcs.component_pdfs(p), axis=1)
     to_go = graph.terminal_cost.min(axis=1)
-    out = p.copy()
+    out = np.empty((n_steps + 1, len(p), 2))
     for k, g in enumerate(here):
-        offset = p[k] - gcs.means[g]
-        if np.linalg.norm(offset) > graph.radius:
-            out[k] = gcs.means[g] + 0.5 * offset
-            continue
-        nbrs = graph.indices[graph.indptr[g]:graph.indptr[g + 1]]
-        cost = graph.edge_cost[graph.indptr[g]:graph.indptr[g + 1]] + to_go[nbrs]
-        cost[nbrs == g] = np.inf            # staying always ties with the best hop
-        best = int(np.argmin(cost))
-        if not np.isfinite(cost[best]) or to_go[nbrs[best]] >= to_go[g]:
-            out[k] = gcs.means[g] + 0.5 * offset      # at the bottom of the cost-to-go
-            continue
-        # Half the offset kept: stragglers of one GC do not all aim at one point.
-        out[k] = gcs.means[nbrs[best]] + 0.5 * offset
+        offset = 0.5 * (p[k] - gcs.means[g])
+        corners = [p[k], gcs.means[g] + offset]
+        length = np.linalg.norm(corners[1] - corners[0])
+        while length < budget:
+            nbrs = graph.indices[graph.indptr[g]:graph.indptr[g + 1]]
+            cost = graph.edge_cost[graph.indptr[g]:graph.indptr[g + 1]] + to_go[nbrs]
+            cost[nbrs == g] = np.inf            # staying always ties with the best hop
+            best = int(np.argmin(cost))
+            if not np.isfinite(cost[best]) or to_go[nbrs[best]] >= to_go[g]:
+                break                           # the bottom of the cost-to-go: arrived
+            g = nbrs[best]
+            corners.append(gcs.means[g] + offset)
+            length += np.linalg.norm(corners[-1] - corners[-2])
+        out[:, k] = _along(np.array(corners), min(budget, length), n_steps)
     return out
+
+
+def _along(corners: np.ndarray, length: float, n_steps: int) -> np.ndarray:
+    """Points at ``n_steps + 1`` even arc lengths in ``[0, length]`` of a polyline."""
+    seg = np.linalg.norm(np.diff(corners, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    s = np.linspace(0.0, length, n_steps + 1)
+    return np.c_[np.interp(s, cum, corners[:, 0]), np.interp(s, cum, corners[:, 1])]
 
 
 def _reference(waypoints: np.ndarray, period: float, times: np.ndarray) -> np.ndarray:
@@ -232,7 +245,7 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
     noise_rng = np.random.default_rng(faults.seed + 1)
     fail_rng = np.random.default_rng(faults.seed + 2)
 
-    t_p = t_c = 0.0
+    t_p = t_c = t_est = 0.0
     t0 = time.perf_counter()
     planner = planner or MacroPlanner(scenario, kappa=kappa)         # line 1 (cached)
     controller = SwarmController(model, n, scenario.convex_obstacles, config=control)
@@ -267,6 +280,7 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
 
     t0 = time.perf_counter()
     state = initial_gmm(measured(start), seed=scenario.swarm.seed)             # line 2
+    t_est += time.perf_counter() - t0
     t_p += time.perf_counter() - t0
     try:
         with _interruptible():
@@ -290,11 +304,15 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
                             for s in range(1, n_apf + 1)]
                 p_now = measured(states[:, :2])
                 ends = transport_targets(p_now, state, planned, coupling)
+                t_frac = np.linspace(0.0, 1.0, n_apf + 1)[:, None, None]
+                carrier = p_now[None] + t_frac * (ends - p_now)[None]
                 stray = state.mahalanobis(p_now).min(axis=1) > cfg.straggler_mahalanobis
                 if np.any(stray):
-                    ends[stray] = graph_step_targets(p_now[stray], planner.graph)
+                    carrier[:, stray] = graph_paths(p_now[stray], planner.graph,
+                                                    0.9 * model.v_max * steps_per_macro * dt,
+                                                    n_apf)
                 waypoints = apf_waypoints(p_now, mixtures, model.radius,
-                                          scenario.convex_obstacles, apf, ends=ends)
+                                          scenario.convex_obstacles, apf, carrier=carrier)
                 dt_apf = time.perf_counter() - t0
                 t_c += dt_apf
                 control_times["apf"] += dt_apf
@@ -358,6 +376,7 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
                                        planned if final else planner.next_state(result))
                 state = est.gmm
                 outliers.append(est.n_outliers)
+                t_est += time.perf_counter() - t0
                 t_p += time.perf_counter() - t0
     except KeyboardInterrupt:
         stopped = "interrupted"
@@ -369,7 +388,7 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
         dt=dt, radius=model.radius, stopped=stopped, macro_steps=macro_steps,
         t_s=time.perf_counter() - wall0, t_p_s=t_p, t_c_s=t_c, solver_failures=failures,
         plans=plans, stuck=stuck, outliers=outliers, control_times=control_times,
-        control_steps=control_steps, qp_inaccurate=inaccurate,
+        control_steps=control_steps, qp_inaccurate=inaccurate, t_est_s=t_est,
         filtered=filtered)
     run.metrics = run_metrics(run, setup_s=setup_s, kappa=planner.gcs.kappa
                               if hasattr(planner.gcs, "kappa") else kappa)
@@ -395,6 +414,8 @@ def run_metrics(run: RunResult, *, setup_s: float = 0.0, kappa=None) -> dict:
         "control_steps": int(run.control_steps),
         "t_s": float(run.t_s), "t_p_s": float(run.t_p_s), "t_c_s": float(run.t_c_s),
         "t_p_per_macro_step_s": float(run.t_p_s / max(run.macro_steps, 1)),
+        "t_p_estimation_s": float(run.t_est_s),
+        "components_per_macro_step": [len(p["state"]["weights"]) for p in run.plans],
         "t_c_per_control_step_s": float(run.t_c_s / n_ctl),
         "t_setup_s": float(setup_s),
         "control_time_shares": {k: float(v / max(run.t_c_s, 1e-12))
