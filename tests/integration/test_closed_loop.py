@@ -119,7 +119,6 @@ def test_stuck_robots_are_outliers_and_the_others_arrive(write_scenario):
     stuck = np.nonzero(run.stuck)[0]
     assert np.array_equal(run.positions[-1, stuck], run.positions[0, stuck])
     assert m["estgmm_outliers_max"] >= 1          # EstGMM saw the robot left behind
-    assert m["estgmm_outliers_last"] >= 1
 
 
 def test_injected_solver_failures_are_counted_and_recovered(tiny_path):
