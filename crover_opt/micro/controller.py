@@ -34,7 +34,7 @@ from .safety import filter_first_move
 
 __all__ = ["ControlConfig", "StepReport", "SwarmController", "FAST_MODELS"]
 
-FAST_MODELS = ("differential_drive",)
+FAST_MODELS = ("differential_drive", "ackermann", "quadrotor")
 
 
 @dataclass(frozen=True)
@@ -82,8 +82,10 @@ class SwarmController:
         # Pairs that can touch within one move (the filter's buffered-Voronoi rows).
         self.contact_reach = 2 * self.safe_radius + 2.5 * model.v_max * model.dt
         if solver == "fast":
-            # No braking inside: the first-move filter below makes every answer safe.
-            self._fast = FastDMPC(model, n_robots, cfg.dmpc, brake_residual=np.inf)
+            # Differential drive: no braking inside, the first-move filter below makes every
+            # answer safe; other models brake on an answer that violates its rows.
+            brake = np.inf if model.name == "differential_drive" else 1e-2
+            self._fast = FastDMPC(model, n_robots, cfg.dmpc, brake_residual=brake)
         else:
             self._exact = [ExactDMPC(model, cfg.dmpc) for _ in range(n_robots)]
 
@@ -114,19 +116,21 @@ class SwarmController:
         t2 = time.perf_counter()
         walls = obstacle_half_planes(p, self.safe_radius, self.obstacles, self.obstacle_reach)
         t3 = time.perf_counter()
+        if self.model.name != "differential_drive":
+            # Buffered-Voronoi rows (see micro/safety.py) join the polytope rows: each
+            # robot plans inside its half of the gap to every close neighbour, which keeps
+            # robots of any model apart when all of them keep it.  (Differential-drive
+            # robots get them exactly, in the first-move filter below.)
+            close = neighbour_pairs(p, self.contact_reach)
+            walls = _with_voronoi_rows(walls, p, close, self.safe_radius)
         if self.solver == "fast":
             sol = self._fast.solve(x, references, orca=(planes.owner, planes.normal,
                                                         planes.offset),
                                    obstacles=(walls.owner, walls.normal, walls.offset))
             u = sol.u
-            failed = np.zeros(len(x), dtype=bool)
+            failed = sol.braked.copy()   # other models brake on a violated row
             report.inaccurate = int(np.sum(sol.primal_residual > 1e-2))
         else:
-            # Buffered-Voronoi rows (see micro/safety.py) join the polytope rows of the
-            # exact NLP: each robot plans inside its half of the gap to every close
-            # neighbour, which keeps robots of any model apart when all of them keep it.
-            close = neighbour_pairs(p, self.contact_reach)
-            walls = _with_voronoi_rows(walls, p, close, self.safe_radius)
             u = np.empty((len(x), self.model.n_u))
             failed = np.zeros(len(x), dtype=bool)
             for i, ctl in enumerate(self._exact):

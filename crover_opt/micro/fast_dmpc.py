@@ -12,8 +12,10 @@ on the first move and the obstacle half-planes at every predicted step.  ``H + s
 rho C^T C`` is factorised once per control step for all robots (batched inverse); the
 iterations are batched matrix-vector products, warm-started from the previous step.
 
-This prototype covers the differential-drive model; it is compared against the exact NLP
-in the tests.  An infeasible crowd leaves ADMM with a residual, never an exception; a robot
+Every model is covered: differential drive with its closed-form RK4 step, Ackermann and
+the quadrotor through their CasADi steps and Jacobians (with their state bounds linearised
+as rows, and the quadrotor's altitude tracked); it is compared against the exact NLP in the
+tests.  An infeasible crowd leaves ADMM with a residual, never an exception; a robot
 whose answer violates its rows by more than ``brake_residual`` brakes (and is counted).
 """
 
@@ -43,15 +45,13 @@ class FastDMPCSolution:
 
 
 class FastDMPC:
-    """Batched linearised DMPC for ``R`` robots of one model (differential drive)."""
+    """Batched linearised DMPC for ``R`` robots of one model."""
 
     def __init__(self, model: RobotModel, n_robots: int, config: DMPCConfig | None = None,
                  *, rho: float = 10.0, sigma: float = 1e-6, alpha: float = 1.6,
                  iterations: int = 60, brake_residual: float = 1e-2, check_every: int = 5,
                  eps_abs: float = 1e-4, eps_rel: float = 1e-3, threads: int | None = None,
                  parallel_min_robots: int = 200, move_blocks=(1, 1, 1, 1, 4)) -> None:
-        if model.name != "differential_drive":
-            raise NotImplementedError("the fast DMPC is written for differential drive only")
         self.model, self.cfg = model, config or DMPCConfig()
         self.n_robots = n_robots
         self.rho, self.sigma, self.alpha, self.iterations = rho, sigma, alpha, iterations
@@ -67,28 +67,56 @@ class FastDMPC:
         n, nu = self.cfg.horizon, model.n_u
         self.n_var = n * nu
         self._blocking = self._blocking_matrix(n, nu, move_blocks)
-        self.u_nominal = np.zeros((n_robots, n, nu))
-        self.u_prev = np.zeros((n_robots, nu))
+        self.hover = model.hover_input()
+        self.u_nominal = np.tile(self.hover, (n_robots, n, 1))
+        self.u_prev = np.tile(self.hover, (n_robots, 1))
+        # Tracked outputs beyond the planar position: the quadrotor's altitude.
+        self._altitude = model.params.get("altitude") if model.name == "quadrotor" else None
+        lo, hi = model.state_lower, model.state_upper
+        self._bounded = np.nonzero(np.isfinite(lo) | np.isfinite(hi))[0]
         self._dual = None
 
     # --- linearisation -------------------------------------------------------------------
     def _rollout(self, x0: np.ndarray, u: np.ndarray):
-        """Nominal states (R, N + 1, 3) and position sensitivities (R, N, 2, N * 2)."""
+        """Nominal states (R, N + 1, n_x) and state sensitivities (R, N, n_x, N n_u).
+
+        Differential drive: the closed-form RK4 step (:func:`models.unicycle_step`, whose
+        ``A = I + [0 0 -dy; 0 0 dx; 0 0 0]``); other models: the model's CasADi step and
+        step Jacobians mapped over the robots.
+        """
         model, n = self.model, self.cfg.horizon
-        r = len(x0)
-        xs = np.empty((r, n + 1, 3))
+        r, nx = len(x0), model.n_x
+        xs = np.empty((r, n + 1, nx))
         xs[:, 0] = x0
-        sens = np.zeros((r, 3, self.n_var))
-        pos_sens = np.empty((r, n, 2, self.n_var))
-        substeps = int(model.params.get("substeps", 4))
+        sens = np.zeros((r, nx, self.n_var))
+        state_sens = np.empty((r, n, nx, self.n_var))
+        nu = model.n_u
+        if model.name == "differential_drive":
+            substeps = int(model.params.get("substeps", 4))
+            for k in range(n):
+                xs[:, k + 1], a, b = unicycle_step(xs[:, k], u[:, k], model.dt, substeps)
+                sens[:, 0] += a[:, 0, 2, None] * sens[:, 2]
+                sens[:, 1] += a[:, 1, 2, None] * sens[:, 2]
+                sens[:, :, nu * k:nu * (k + 1)] += b
+                state_sens[:, k] = sens
+            return xs, state_sens
+        step, jac = self._mapped(r)
         for k in range(n):
-            # The closed-form RK4 step (models.unicycle_step): A = I + [0 0 -dy; 0 0 dx; 0].
-            xs[:, k + 1], a, b = unicycle_step(xs[:, k], u[:, k], model.dt, substeps)
-            sens[:, 0] += a[:, 0, 2, None] * sens[:, 2]
-            sens[:, 1] += a[:, 1, 2, None] * sens[:, 2]
-            sens[:, :, 2 * k:2 * k + 2] += b
-            pos_sens[:, k] = sens[:, :2]
-        return xs, pos_sens
+            a, b = jac(xs[:, k].T, u[:, k].T)
+            a = np.asarray(a).reshape(nx, r, nx).transpose(1, 0, 2)
+            b = np.asarray(b).reshape(nx, r, nu).transpose(1, 0, 2)
+            xs[:, k + 1] = np.asarray(step(xs[:, k].T, u[:, k].T)).T
+            sens = a @ sens
+            sens[:, :, nu * k:nu * (k + 1)] += b
+            state_sens[:, k] = sens
+        return xs, state_sens
+
+    def _mapped(self, r: int):
+        """The model's step and Jacobians mapped over ``r`` robots (built once per size)."""
+        cache = self.__dict__.setdefault("_maps", {})
+        if r not in cache:
+            cache[r] = (self.model.step.map(r), self.model.step_jacobians.map(r))
+        return cache[r]
 
     def solve(self, states, references, *, orca=None, obstacles=None) -> FastDMPCSolution:
         """One control step for all robots.
@@ -105,7 +133,8 @@ class FastDMPC:
         ref = np.asarray(references, dtype=float)
         r, n, nu, nv = len(x0), cfg.horizon, model.n_u, self.n_var
         u_nom = self.u_nominal
-        xs, psens = self._rollout(x0, u_nom)
+        xs, ssens = self._rollout(x0, u_nom)
+        psens = ssens[:, :, :2]                                 # (R, N, 2, nv)
         p_bar = xs[:, 1:, :2]                                   # (R, N, 2)
         # Move blocking: the QP's variables are the corrections of the input blocks,
         # du = E du_b (E copies each block's value to its steps).
@@ -114,6 +143,9 @@ class FastDMPC:
         psens_b = psens @ e                                     # (R, N, 2, nb)
         pmat = psens_b.reshape(r, 2 * n, nb)                    # (R, 2N, nb)
         resid = (p_bar - ref).reshape(r, 2 * n)
+        if self._altitude is not None:   # the quadrotor also tracks its flight altitude
+            pmat = np.concatenate([pmat, ssens[:, :, 2] @ e], axis=1)
+            resid = np.concatenate([resid, xs[:, 1:, 2] - self._altitude], axis=1)
 
         # Input-rate matrix D (shared): (D u)_k = u_k - u_{k-1}, u_{-1} = u_prev.
         d = np.eye(nv) - np.eye(nv, k=-nu)
@@ -122,8 +154,10 @@ class FastDMPC:
         d0[:, :nu] = self.u_prev
         reg = e.T @ (2 * cfg.r_input * np.eye(nv) + 2 * cfg.r_rate * (d.T @ d)) @ e
         h = 2 * cfg.q_track * (pmat.transpose(0, 2, 1) @ pmat) + reg
+        hover = np.tile(self.hover, n)[None]
         g = 2 * cfg.q_track * np.einsum("rki,rk->ri", pmat, resid) \
-            + (2 * cfg.r_input * u_flat + 2 * cfg.r_rate * ((u_flat @ d.T) - d0) @ d) @ e
+            + (2 * cfg.r_input * (u_flat - hover)
+               + 2 * cfg.r_rate * ((u_flat @ d.T) - d0) @ d) @ e
 
         # Constraint rows C = [I; G]: the input box (identity, never formed: each block's
         # bound is the tightest over its steps), then G with ORCA on the first move and the
@@ -147,6 +181,11 @@ class FastDMPC:
             rows.append(np.einsum("rmi,rkiv->rkmv", c, psens_b).reshape(r, n * m, nb))
             lo.append(np.full((r, n * m), -np.inf))
             hi.append((b[:, None, :] - np.einsum("rmi,rki->rkm", c, p_bar)).reshape(r, n * m))
+        if len(self._bounded):   # state bounds at every predicted step, linearised
+            idx = self._bounded
+            rows.append((ssens[:, :, idx] @ e).reshape(r, n * len(idx), nb))
+            lo.append((model.state_lower[idx][None, None] - xs[:, 1:, idx]).reshape(r, -1))
+            hi.append((model.state_upper[idx][None, None] - xs[:, 1:, idx]).reshape(r, -1))
         gmat = np.concatenate(rows, axis=1)                    # (R, m_G, nb)
         gmat_t = gmat.transpose(0, 2, 1)
         lo = np.concatenate(lo, axis=1)
@@ -195,7 +234,7 @@ class FastDMPC:
         positions = p_bar + np.einsum("rkiv,rv->rki", psens_b, x)
         braked = violation > self.brake_residual
         if np.any(braked):
-            u_new[braked] = 0.0
+            u_new[braked] = self.hover
             positions[braked] = x0[braked, None, :2]
         now = u_new[:, 0].copy()
         # Next nominal: this plan shifted one step.

@@ -49,9 +49,38 @@ def test_input_box_holds(model):
     assert np.all(np.abs(sol.inputs[..., 1]) <= model.params["omega_max"] + 1e-12)
 
 
-def test_other_models_are_not_implemented():
-    with pytest.raises(NotImplementedError, match="differential drive"):
-        FastDMPC(model_for_robot(load_robot("ackermann")), 3)
+@pytest.mark.parametrize("name,amplitude,speed,steps,tol", [
+    # measured gaps 0.65 mm and 3.2 mm; the tolerances leave a factor of about 3
+    ("ackermann", 1.5, 0.06, 300, 2e-3),
+    ("quadrotor", 1.0, 0.2, 150, 1e-2),
+])
+def test_fast_and_exact_agree_for_the_other_models(name, amplitude, speed, steps, tol):
+    model = model_for_robot(load_robot(name), dt=0.1)
+    ref = figure_eight(amplitude, speed)
+    exact, fast = ExactDMPC(model), FastDMPC(model, 1)
+    xe = xf = model.initial_state([0.0, 0.0], heading=np.pi / 4)
+    gap = 0.0
+    for k in range(steps):
+        r = ref(k * 0.1 + 0.1 * np.arange(1, 17))
+        xe = np.asarray(model.step(xe, exact.solve(xe, r).u)).ravel()
+        xf = np.asarray(model.step(xf, fast.solve(xf[None], r[None]).u[0])).ravel()
+        gap = max(gap, np.linalg.norm(xe[:2] - xf[:2]))
+    assert gap < tol
+    if name == "quadrotor":
+        assert abs(xf[2] - model.params["altitude"]) < 1e-3   # it holds its altitude
+
+
+def test_ackermann_steering_bound_holds_on_a_sharp_turn():
+    model = model_for_robot(load_robot("ackermann"), dt=0.1)
+    fast = FastDMPC(model, 1)
+    x = model.initial_state([0.0, 0.0], heading=0.0)
+    worst = 0.0
+    for _ in range(80):   # a waypoint behind and to the left: full lock wanted
+        u = fast.solve(x[None], np.tile([-0.5, 1.0], (1, 16, 1))).u[0]
+        x = np.asarray(model.step(x, u)).ravel()
+        worst = max(worst, abs(x[3]))
+    assert 0.9 * model.params["steering_max"] < worst   # the bound is reached ...
+    assert worst <= model.params["steering_max"] + 1e-3  # ... and kept
 
 
 def test_a_robot_with_contradictory_rows_brakes_and_is_counted(model):

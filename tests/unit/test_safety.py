@@ -1,0 +1,87 @@
+"""The first-move filter: exact for differential drive, never an overlap when all keep it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from crover_opt.micro.models import model_for_robot
+from crover_opt.micro.orca import neighbour_pairs
+from crover_opt.micro.safety import filter_first_move
+from crover_opt.scenario import load_robot
+
+
+@pytest.fixture(scope="module")
+def model():
+    return model_for_robot(load_robot("differential_drive"), dt=0.1)
+
+
+def _exact_move(model, x, u):
+    return np.array([np.asarray(model.step(xi, ui)).ravel() for xi, ui in zip(x, u,
+                                                                            strict=True)])
+
+
+def test_filtered_moves_keep_every_polytope_row_exactly(model):
+    """Random walls in front of robots: the exact RK4 move keeps n . p_1 <= b."""
+    rng = np.random.default_rng(0)
+    n = 200
+    x = np.c_[rng.uniform(-5, 5, (n, 2)), rng.uniform(-np.pi, np.pi, n)]
+    u = np.c_[rng.uniform(-1.5, 1.5, n), rng.uniform(-3, 3, n)]
+    angle = rng.uniform(-np.pi, np.pi, n)
+    normal = np.c_[np.cos(angle), np.sin(angle)]
+    # each robot 0..10 cm inside its wall's free side: moving at full speed can cross it
+    offset = np.einsum("ki,ki->k", normal, x[:, :2]) + rng.uniform(0.0, 0.1, n)
+    owner = np.arange(n)
+    out, changed, infeasible = filter_first_move(x, u, model, radius=model.radius,
+                                                 obstacles=(owner, normal, offset))
+    assert not infeasible.any()
+    assert changed.any() and not changed.all()   # the test exercises both cases
+    p1 = _exact_move(model, x, out)[:, :2]
+    assert np.all(np.einsum("ki,ki->k", normal, p1) <= offset + 1e-12)
+    np.testing.assert_array_equal(out[:, 1], u[:, 1])   # the turn rate is never touched
+    # a kept speed is the planned one; a changed one is the nearest allowed (on the wall)
+    np.testing.assert_allclose(out[~changed, 0], u[~changed, 0])
+    np.testing.assert_allclose(np.einsum("ki,ki->k", normal, p1)[changed], offset[changed],
+                               atol=1e-9)
+
+
+def test_standing_still_is_always_allowed(model):
+    """A robot already closer than the margin may not approach further, but may stay."""
+    x = np.array([[0.0, 0.0, 0.0]])
+    wall = (np.array([0]), np.array([[1.0, 0.0]]), np.array([-0.05]))  # x <= -0.05 violated
+    out, _, infeasible = filter_first_move(x, np.array([[1.0, 0.0]]), model,
+                                           radius=model.radius, obstacles=wall)
+    assert not infeasible.any() and out[0, 0] <= 0.0
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_crowd_driven_at_each_other_never_overlaps(model, seed):
+    """30 robots on a 3 m disc, every one driving full speed at the centre, turning at
+    random: with the buffered-Voronoi rows alone no pair ever comes closer than 2 r."""
+    rng = np.random.default_rng(seed)
+    r = model.radius
+    pts = []
+    while len(pts) < 30:
+        p = rng.uniform(-1.5, 1.5, 2)
+        if np.linalg.norm(p) <= 1.5 and all(np.linalg.norm(p - q) > 2.05 * r for q in pts):
+            pts.append(p)
+    pts = np.array(pts)
+    x = np.c_[pts, np.arctan2(-pts[:, 1], -pts[:, 0])]
+    worst = np.inf
+    for _ in range(60):
+        u = np.c_[np.full(len(x), 1.5), rng.uniform(-3, 3, len(x))]
+        pairs = neighbour_pairs(x[:, :2], 2 * r + 2.5 * 1.5 * model.dt)
+        u, _, infeasible = filter_first_move(x, u, model, radius=r, pairs=pairs)
+        assert not infeasible.any()
+        x = _exact_move(model, x, u)
+        d = np.linalg.norm(x[:, None, :2] - x[None, :, :2], axis=2)
+        d[np.diag_indices(len(x))] = np.inf
+        worst = min(worst, d.min() - 2 * r)
+    assert worst >= -1e-12
+    assert worst < 0.05   # they did press together: the rows were what kept them apart
+
+
+def test_other_models_are_refused():
+    quad = model_for_robot(load_robot("quadrotor"), dt=0.1)
+    with pytest.raises(NotImplementedError, match="differential drive"):
+        filter_first_move(np.zeros((1, 9)), np.zeros((1, 4)), quad, radius=0.1)
