@@ -82,10 +82,10 @@ class SwarmController:
         # Pairs that can touch within one move (the filter's buffered-Voronoi rows).
         self.contact_reach = 2 * self.safe_radius + 2.5 * model.v_max * model.dt
         if solver == "fast":
-            # Differential drive: no braking inside, the first-move filter below makes every
-            # answer safe; other models brake on an answer that violates its rows.
-            brake = np.inf if model.name == "differential_drive" else 1e-2
-            self._fast = FastDMPC(model, n_robots, cfg.dmpc, brake_residual=brake)
+            # No braking inside: for differential drive the first-move filter below makes
+            # every answer safe; for the others the answer violating its rows least is
+            # better than a "brake" (a quadrotor holding hover thrust keeps its tilt).
+            self._fast = FastDMPC(model, n_robots, cfg.dmpc, brake_residual=np.inf)
         else:
             self._exact = [ExactDMPC(model, cfg.dmpc) for _ in range(n_robots)]
 
@@ -128,7 +128,7 @@ class SwarmController:
                                                         planes.offset),
                                    obstacles=(walls.owner, walls.normal, walls.offset))
             u = sol.u
-            failed = sol.braked.copy()   # other models brake on a violated row
+            failed = np.zeros(len(x), dtype=bool)
             report.inaccurate = int(np.sum(sol.primal_residual > 1e-2))
         else:
             u = np.empty((len(x), self.model.n_u))
