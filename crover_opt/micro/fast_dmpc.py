@@ -67,6 +67,7 @@ class FastDMPC:
         n, nu = self.cfg.horizon, model.n_u
         self.n_var = n * nu
         self._blocking = self._blocking_matrix(n, nu, move_blocks)
+        self._block_of_step = np.argmax(self._blocking[::nu] > 0, axis=1) // nu
         self.hover = model.hover_input()
         self.u_nominal = np.tile(self.hover, (n_robots, n, 1))
         self.u_prev = np.tile(self.hover, (n_robots, 1))
@@ -78,26 +79,28 @@ class FastDMPC:
 
     # --- linearisation -------------------------------------------------------------------
     def _rollout(self, x0: np.ndarray, u: np.ndarray):
-        """Nominal states (R, N + 1, n_x) and state sensitivities (R, N, n_x, N n_u).
+        """Nominal states (R, N + 1, n_x) and their sensitivities to the input blocks,
+        (R, N, n_x, n_blocks n_u) (the move blocking folded in as the inputs enter).
 
         Differential drive: the closed-form RK4 step (:func:`models.unicycle_step`, whose
         ``A = I + [0 0 -dy; 0 0 dx; 0 0 0]``); other models: the model's CasADi step and
         step Jacobians mapped over the robots.
         """
         model, n = self.model, self.cfg.horizon
-        r, nx = len(x0), model.n_x
+        r, nx, nu = len(x0), model.n_x, model.n_u
+        nb = self._blocking.shape[1]
         xs = np.empty((r, n + 1, nx))
         xs[:, 0] = x0
-        sens = np.zeros((r, nx, self.n_var))
-        state_sens = np.empty((r, n, nx, self.n_var))
-        nu = model.n_u
+        sens = np.zeros((r, nx, nb))
+        state_sens = np.empty((r, n, nx, nb))
         if model.name == "differential_drive":
             substeps = int(model.params.get("substeps", 4))
             for k in range(n):
                 xs[:, k + 1], a, b = unicycle_step(xs[:, k], u[:, k], model.dt, substeps)
                 sens[:, 0] += a[:, 0, 2, None] * sens[:, 2]
                 sens[:, 1] += a[:, 1, 2, None] * sens[:, 2]
-                sens[:, :, nu * k:nu * (k + 1)] += b
+                col = self._block_of_step[k] * nu
+                sens[:, :, col:col + nu] += b
                 state_sens[:, k] = sens
             return xs, state_sens
         step, jac = self._mapped(r)
@@ -107,7 +110,8 @@ class FastDMPC:
             b = np.asarray(b).reshape(nx, r, nu).transpose(1, 0, 2)
             xs[:, k + 1] = np.asarray(step(xs[:, k].T, u[:, k].T)).T
             sens = a @ sens
-            sens[:, :, nu * k:nu * (k + 1)] += b
+            col = self._block_of_step[k] * nu
+            sens[:, :, col:col + nu] += b
             state_sens[:, k] = sens
         return xs, state_sens
 
@@ -134,17 +138,16 @@ class FastDMPC:
         r, n, nu, nv = len(x0), cfg.horizon, model.n_u, self.n_var
         u_nom = self.u_nominal
         xs, ssens = self._rollout(x0, u_nom)
-        psens = ssens[:, :, :2]                                 # (R, N, 2, nv)
         p_bar = xs[:, 1:, :2]                                   # (R, N, 2)
         # Move blocking: the QP's variables are the corrections of the input blocks,
         # du = E du_b (E copies each block's value to its steps).
         e = self._blocking
         nb = e.shape[1]
-        psens_b = psens @ e                                     # (R, N, 2, nb)
+        psens_b = ssens[:, :, :2]                               # (R, N, 2, nb)
         pmat = psens_b.reshape(r, 2 * n, nb)                    # (R, 2N, nb)
         resid = (p_bar - ref).reshape(r, 2 * n)
         if self._altitude is not None:   # the quadrotor also tracks its flight altitude
-            pmat = np.concatenate([pmat, ssens[:, :, 2] @ e], axis=1)
+            pmat = np.concatenate([pmat, ssens[:, :, 2]], axis=1)
             resid = np.concatenate([resid, xs[:, 1:, 2] - self._altitude], axis=1)
 
         # Input-rate matrix D (shared): (D u)_k = u_k - u_{k-1}, u_{-1} = u_prev.
@@ -183,7 +186,7 @@ class FastDMPC:
             hi.append((b[:, None, :] - np.einsum("rmi,rki->rkm", c, p_bar)).reshape(r, n * m))
         if len(self._bounded):   # state bounds at every predicted step, linearised
             idx = self._bounded
-            rows.append((ssens[:, :, idx] @ e).reshape(r, n * len(idx), nb))
+            rows.append(ssens[:, :, idx].reshape(r, n * len(idx), nb))
             lo.append((model.state_lower[idx][None, None] - xs[:, 1:, idx]).reshape(r, -1))
             hi.append((model.state_upper[idx][None, None] - xs[:, 1:, idx]).reshape(r, -1))
         gmat = np.concatenate(rows, axis=1)                    # (R, m_G, nb)

@@ -150,8 +150,9 @@ def unicycle_step(states, inputs, dt: float, substeps: int):
     c *= h / 6
     tq = h * q / 2                                               # (Q,)
     phase = x[:, 2:3] + u[:, 1:2] * tq                           # (R, Q)
-    cos_sum = np.cos(phase) @ c
-    sin_sum = np.sin(phase) @ c
+    cos_p, sin_p = np.cos(phase), np.sin(phase)
+    cos_sum = cos_p @ c
+    sin_sum = sin_p @ c
     v = u[:, 0]
     dx, dy = v * cos_sum, v * sin_sum
     nxt = np.c_[x[:, 0] + dx, x[:, 1] + dy, x[:, 2] + u[:, 1] * dt]
@@ -163,8 +164,8 @@ def unicycle_step(states, inputs, dt: float, substeps: int):
     b = np.zeros((r, 3, 2))
     b[:, 0, 0] = cos_sum
     b[:, 1, 0] = sin_sum
-    b[:, 0, 1] = -v * (np.sin(phase) @ (c * tq))
-    b[:, 1, 1] = v * (np.cos(phase) @ (c * tq))
+    b[:, 0, 1] = -v * (sin_p @ (c * tq))
+    b[:, 1, 1] = v * (cos_p @ (c * tq))
     b[:, 2, 1] = dt
     return nxt, a, b
 
