@@ -11,9 +11,12 @@ Once per map: the risk-aware GC set C and its transport graph (cached on disk). 
             and the robots move with their exact model (RK4 of the nonlinear kinematics)
         p_{k+1} = EstGMM(x(k + 1), p*_{k+1}, C)                  (line 10)    t_p
 
-A macro step lasts ``MacroPlanner.step_duration`` seconds (the time to cover one transport
-radius at 70 % of the top speed); the waypoints of eq. (11) are spread evenly over it and
-the DMPC tracks them in time.
+A macro step lasts ``MacroPlanner.step_duration`` (one transport radius at 70 % of the top
+speed); with ``LoopConfig(adaptive_step=True)`` it lasts what its longest planned move
+(between the means of a pair that pi*_k moves weight along) needs at that speed, at least
+30 % of the nominal step (measured: 5 % less simulated time on scenario1 with 250 robots;
+off by default).  The waypoints of eq. (11) are spread evenly over the step and the DMPC
+tracks them in time.
 
 The run stops when the swarm has arrived (the fraction ``arrival_fraction`` of robots inside
 the target area, INTERFACE.md section 3), at the simulated-time bound, after
@@ -87,6 +90,8 @@ class LoopConfig:
     arrival_fraction: float = 1.0          # the swarm has arrived when this share has
     apf_period: float = 0.5                # macro-step seconds per APF iteration (eq. 11)
     straggler_mahalanobis: float = 3.0     # robots farther from every component follow C
+    adaptive_step: bool = False            # a macro step lasts what its longest move needs
+    min_step_fraction: float = 0.3         # ... but at least this share of the nominal step
     control: ControlConfig | None = None   # None: from the scenario's [controller]
     apf: APFConfig | None = None           # None: apf_config_for(scenario)
     faults: Faults = field(default_factory=Faults)
@@ -209,6 +214,14 @@ def _along(corners: np.ndarray, length: float, n_steps: int) -> np.ndarray:
     return np.c_[np.interp(s, cum, corners[:, 0]), np.interp(s, cum, corners[:, 1])]
 
 
+def _longest_move(source: GaussianMixture, target: GaussianMixture, coupling) -> float:
+    """The longest distance between the means of a pair the coupling moves weight along."""
+    ii, jj = np.nonzero(coupling > 1e-6 * coupling.max())
+    if len(ii) == 0:
+        return 0.0
+    return float(np.linalg.norm(source.means[ii] - target.means[jj], axis=1).max())
+
+
 def _reference(waypoints: np.ndarray, period: float, times: np.ndarray) -> np.ndarray:
     """Waypoints ``(S + 1, N, 2)`` at ``s * period`` read at ``times`` (H,): ``(N, H, 2)``,
     linear in between, the last one held after the end."""
@@ -272,9 +285,7 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
     control_steps = 0
     stopped = None
     macro_steps = 0
-    steps_per_macro = max(1, int(round(planner.step_duration / dt)))
-    n_apf = max(2, int(round(planner.step_duration / cfg.apf_period)))
-    apf_period = steps_per_macro * dt / n_apf
+    from ..macro.transport import TRACKING_SPEED_FRACTION
     max_steps_total = int(np.ceil(max_time / dt - 1e-9))
     progress = _progress(cfg.progress, max_steps_total, scenario.name)
 
@@ -298,6 +309,17 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
                     planned = scenario.swarm.target
                     coupling = w2_mixture(state, planned)[1]
                 t_p += time.perf_counter() - t0
+                # The step lasts what its longest planned move needs at the tracking speed
+                # (at most the nominal step, which covers a whole transport radius).
+                duration = planner.step_duration
+                if cfg.adaptive_step:
+                    duration = min(duration, max(
+                        cfg.min_step_fraction * duration,
+                        _longest_move(state, planned, coupling)
+                        / (TRACKING_SPEED_FRACTION * model.v_max)))
+                steps_per_macro = max(1, int(round(duration / dt)))
+                n_apf = max(2, int(round(duration / cfg.apf_period)))
+                apf_period = steps_per_macro * dt / n_apf
                 # lines 5-6: interpolated GMMs and APF waypoints
                 t0 = time.perf_counter()
                 mixtures = [interpolate_mixtures(state, planned, s / n_apf, plan=coupling)
