@@ -183,9 +183,18 @@ def graph_paths(points, graph, budget: float, n_steps: int) -> np.ndarray:
     Returns the paths sampled at ``n_steps + 1`` evenly spaced arc lengths,
     ``(n_steps + 1, n, 2)``.
     """
+    from ..macro.transport import segments_clear
+
     gcs = graph.gcs
     p = np.atleast_2d(points)
-    here = np.argmax(gcs.component_pdfs(p), axis=1)
+    # The robot's GC: of the most likely ones, the first whose mean it can see (a wall
+    # between robot and GC would make the path's first leg run into it).
+    dens = gcs.component_pdfs(p)
+    ranked = np.argsort(-dens, axis=1, kind="stable")[:, :16]
+    seen = segments_clear(np.repeat(p, ranked.shape[1], axis=0),
+                          gcs.means[ranked.ravel()], graph.obstacles).reshape(ranked.shape)
+    first = np.where(seen.any(axis=1), np.argmax(seen, axis=1), 0)
+    here = ranked[np.arange(len(p)), first]
     to_go = graph.terminal_cost.min(axis=1)
     out = np.empty((n_steps + 1, len(p), 2))
     for k, g in enumerate(here):
