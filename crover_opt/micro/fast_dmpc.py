@@ -49,7 +49,7 @@ class FastDMPC:
 
     def __init__(self, model: RobotModel, n_robots: int, config: DMPCConfig | None = None,
                  *, rho: float = 10.0, sigma: float = 1e-6, alpha: float = 1.6,
-                 iterations: int = 60, brake_residual: float = 1e-2, check_every: int = 5,
+                 iterations: int = 30, brake_residual: float = 1e-2, check_every: int = 5,
                  eps_abs: float = 1e-4, eps_rel: float = 1e-3, threads: int | None = None,
                  parallel_min_robots: int = 200, move_blocks=(1, 1, 1, 1, 4)) -> None:
         self.model, self.cfg = model, config or DMPCConfig()
