@@ -239,6 +239,13 @@ class FastDMPC:
         if np.any(braked):
             u_new[braked] = self.hover
             positions[braked] = x0[braked, None, :2]
+        if model.name == "ackermann":
+            # delta' = delta_rate exactly, so the steering bound of the next state is a bound
+            # on the rate applied now: kept exactly, whatever the QP's accuracy.
+            room = model.params["steering_max"]
+            delta = x0[:, 3]
+            u_new[:, 0, 1] = np.clip(u_new[:, 0, 1], (-room - delta) / model.dt,
+                                     (room - delta) / model.dt)
         now = u_new[:, 0].copy()
         # Next nominal: this plan shifted one step.
         self.u_nominal = np.concatenate([u_new[:, 1:], u_new[:, -1:]], axis=1)
