@@ -30,7 +30,7 @@ from .fast_dmpc import FastDMPC
 from .models import RobotModel
 from .orca import neighbour_pairs, orca_half_planes
 from .polytopes import obstacle_half_planes
-from .safety import filter_first_move
+from .safety import filter_by_speed_scaling, filter_first_move
 
 __all__ = ["ControlConfig", "StepReport", "SwarmController", "FAST_MODELS"]
 
@@ -115,6 +115,7 @@ class SwarmController:
                                   dt=self.model.dt, pairs=pairs)
         t2 = time.perf_counter()
         walls = obstacle_half_planes(p, self.safe_radius, self.obstacles, self.obstacle_reach)
+        n_walls = len(walls.owner)          # the polytope rows (Voronoi rows may follow)
         t3 = time.perf_counter()
         if self.model.name != "differential_drive":
             # Buffered-Voronoi rows (see micro/safety.py) join the polytope rows: each
@@ -152,6 +153,14 @@ class SwarmController:
                 x, u, self.model, radius=self.safe_radius,
                 orca=(planes.owner, planes.normal, planes.offset),
                 obstacles=(walls.owner, walls.normal, walls.offset), pairs=close)
+            failed |= empty
+            report.filtered = int(changed.sum())
+        elif self.model.name == "ackermann":
+            close = neighbour_pairs(p, self.contact_reach)
+            u, changed, empty = filter_by_speed_scaling(
+                x, u, self.model, radius=self.safe_radius,
+                obstacles=(walls.owner[:n_walls], walls.normal[:n_walls],
+                           walls.offset[:n_walls]), pairs=close)
             failed |= empty
             report.filtered = int(changed.sum())
         if active is not None:

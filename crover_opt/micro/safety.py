@@ -142,3 +142,63 @@ def filter_first_move(states, inputs, model, *, radius: float, orca=None, obstac
         speed[k] = trial[np.arange(len(k)), best]
     u[:, 0] = speed
     return u, np.abs(speed - planned) > 1e-9, ~ok_h
+
+
+def _hard_rows(p0, obstacles, pairs, radius, r):
+    """Hard rows on the first move ``m = p_1 - p_0``: ``(owner, normal, room)`` with
+    ``normal . m <= room`` (polytopes relaxed to "no closer" when already violated, and the
+    buffered-Voronoi rows), as in :func:`filter_first_move`."""
+    owners, normals, rooms = [np.zeros(0, dtype=int)], [np.zeros((0, 2))], [np.zeros(0)]
+    if obstacles is not None and len(obstacles[0]):
+        owner, normal, offset = (np.asarray(v) for v in obstacles)
+        now = np.einsum("ki,ki->k", normal, p0[owner])
+        owners.append(owner)
+        normals.append(normal)
+        rooms.append(np.maximum(offset, now) - now)
+    if pairs is not None and len(pairs[0]):
+        i, j = (np.asarray(v) for v in pairs)
+        rel = p0[i] - p0[j]
+        dist = np.maximum(np.linalg.norm(rel, axis=1), 1e-12)
+        owners.append(i)
+        normals.append(-rel / dist[:, None])
+        rooms.append(np.maximum(dist - 2 * radius, 0.0) / 2)
+    return np.concatenate(owners), np.concatenate(normals), np.concatenate(rooms)
+
+
+def filter_by_speed_scaling(states, inputs, model, *, radius: float, obstacles=None,
+                            pairs=None, factors=None):
+    """Any model that stands still at zero forward speed (Ackermann): the largest share of
+    the planned speed whose exact first move keeps every hard row.
+
+    The same hard rows as :func:`filter_first_move` (polytopes, buffered Voronoi); the move
+    is not linear in ``v`` here (``theta' = v tan(delta) / L``), so the exact RK4 step is
+    evaluated at ``factors * v`` (other inputs unchanged) for all robots in one mapped call
+    and the largest factor whose move keeps the rows is taken.  ``v = 0`` leaves the
+    position where it is, so the last factor (0) always keeps them.
+
+    Returns ``(inputs, changed, infeasible)`` like :func:`filter_first_move`
+    (``infeasible`` only when even standing still breaks a row, i.e. never for rows that
+    are relaxed to "no closer").
+    """
+    factors = np.linspace(1.0, 0.0, 11) if factors is None else np.asarray(factors)
+    x = np.asarray(states, dtype=float)
+    u = np.array(inputs, dtype=float)
+    r, nf = len(x), len(factors)
+    owner, normal, room = _hard_rows(x[:, :2], obstacles, pairs, radius, r)
+    if len(owner) == 0:
+        return u, np.zeros(r, dtype=bool), np.zeros(r, dtype=bool)
+    trial_u = np.repeat(u, nf, axis=0)
+    trial_u[:, 0] *= np.tile(factors, r)
+    trial_x = np.repeat(x, nf, axis=0)
+    moved = np.asarray(model.step.map(r * nf)(trial_x.T, trial_u.T)).T[:, :2]
+    move = (moved - trial_x[:, :2]).reshape(r, nf, 2)
+    slack = room[:, None] - np.einsum("ki,kfi->kf", normal, move[owner])     # (rows, nf)
+    ok = np.ones((r, nf), dtype=bool)
+    np.logical_and.at(ok, owner, slack >= -1e-12)
+    first = np.argmax(ok, axis=1)
+    feasible = ok.any(axis=1)
+    first[~feasible] = nf - 1
+    scale = np.asarray(factors)[first]
+    changed = scale < 1.0
+    u[:, 0] *= scale
+    return u, changed, ~feasible

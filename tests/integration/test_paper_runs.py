@@ -35,12 +35,7 @@ def test_paper_scenarios_arrive_without_contact(tmp_path, name, robots):
     assert status == 0 and m["success"]
 
 
-@pytest.mark.parametrize("name", [
-    "ddr_lab", "uav_lab",
-    pytest.param("agv_lab", marks=pytest.mark.xfail(
-        strict=True, reason="known: an Ackermann car that faces an obstacle corner stays "
-        "there (no reversing manoeuvre yet); 70-90% arrive")),
-])
+@pytest.mark.parametrize("name", ["ddr_lab", "agv_lab", "uav_lab"])
 def test_lab_scenarios_with_their_robot_models(tmp_path, name):
     status, m = _run(tmp_path, name)
     assert m["stopped"] == "arrived" and m["reached_fraction"] == 1.0

@@ -85,3 +85,25 @@ def test_other_models_are_refused():
     quad = model_for_robot(load_robot("quadrotor"), dt=0.1)
     with pytest.raises(NotImplementedError, match="differential drive"):
         filter_first_move(np.zeros((1, 9)), np.zeros((1, 4)), quad, radius=0.1)
+
+
+def test_speed_scaling_keeps_the_walls_of_ackermann_cars():
+    """Ackermann: the exact move after the filter keeps every wall row; speeds only shrink."""
+    from crover_opt.micro.safety import filter_by_speed_scaling
+
+    car = model_for_robot(load_robot("ackermann"), dt=0.1)
+    rng = np.random.default_rng(3)
+    n = 100
+    x = np.c_[rng.uniform(-2, 2, (n, 2)), rng.uniform(-np.pi, np.pi, n),
+              rng.uniform(-0.4, 0.4, n)]
+    u = np.c_[rng.uniform(-0.1, 0.1, n), rng.uniform(-0.7, 0.7, n)]
+    angle = rng.uniform(-np.pi, np.pi, n)
+    normal = np.c_[np.cos(angle), np.sin(angle)]
+    offset = np.einsum("ki,ki->k", normal, x[:, :2]) + rng.uniform(0.0, 0.01, n)
+    out, changed, infeasible = filter_by_speed_scaling(
+        x, u, car, radius=car.radius, obstacles=(np.arange(n), normal, offset))
+    assert not infeasible.any() and changed.any() and not changed.all()
+    p1 = _exact_move(car, x, out)[:, :2]
+    assert np.all(np.einsum("ki,ki->k", normal, p1) <= offset + 1e-12)
+    assert np.all(np.abs(out[:, 0]) <= np.abs(u[:, 0]) + 1e-15)
+    np.testing.assert_array_equal(out[:, 1], u[:, 1])
