@@ -193,9 +193,14 @@ def graph_paths(points, graph, budget: float, n_steps: int) -> np.ndarray:
     ranked = np.argsort(-dens, axis=1, kind="stable")[:, :16]
     seen = segments_clear(np.repeat(p, ranked.shape[1], axis=0),
                           gcs.means[ranked.ravel()], graph.obstacles).reshape(ranked.shape)
-    first = np.where(seen.any(axis=1), np.argmax(seen, axis=1), 0)
-    here = ranked[np.arange(len(p)), first]
     to_go = graph.terminal_cost.min(axis=1)
+    # Of those within a transport radius, the one of least cost-to-go: a straggler's first
+    # GC never lies behind it, so its path makes progress from one macro step to the next.
+    near = np.linalg.norm(gcs.means[ranked] - p[:, None, :], axis=2) <= graph.radius
+    score = np.where(seen & near, to_go[ranked], np.inf)
+    first = np.where(np.isfinite(score).any(axis=1), np.argmin(score, axis=1),
+                     np.where(seen.any(axis=1), np.argmax(seen, axis=1), 0))
+    here = ranked[np.arange(len(p)), first]
     out = np.empty((n_steps + 1, len(p), 2))
     for k, g in enumerate(here):
         offset = 0.5 * (p[k] - gcs.means[g])
