@@ -30,7 +30,7 @@ from .fast_dmpc import FastDMPC
 from .models import RobotModel
 from .orca import neighbour_pairs, orca_half_planes
 from .polytopes import obstacle_half_planes
-from .safety import filter_by_speed_scaling, filter_first_move
+from .safety import filter_by_speed_scaling, filter_first_move, voronoi_rows
 
 __all__ = ["ControlConfig", "StepReport", "SwarmController", "FAST_MODELS"]
 
@@ -173,17 +173,16 @@ class SwarmController:
 
 
 def _with_voronoi_rows(walls, p, pairs, radius):
-    """``walls`` plus ``-n_ij . p <= -n_ij . p_i + max(0, d_ij - 2 radius) / 2`` per pair."""
+    """``walls`` plus the buffered-Voronoi rows of ``pairs`` (:func:`safety.voronoi_rows`)
+    as position half-planes ``normal . p <= normal . p_i + room``."""
     from .polytopes import ObstaclePlanes
 
-    i, j = pairs
-    if len(i) == 0:
+    if len(pairs[0]) == 0:
         return walls
-    rel = p[i] - p[j]
-    dist = np.maximum(np.linalg.norm(rel, axis=1), 1e-12)
-    n = rel / dist[:, None]
-    offset = -np.einsum("ki,ki->k", n, p[i]) + np.maximum(dist - 2 * radius, 0.0) / 2
-    return ObstaclePlanes(np.concatenate([walls.owner, i]), np.concatenate([walls.normal, -n]),
+    owner, normal, room = voronoi_rows(p, pairs, radius)
+    offset = np.einsum("ki,ki->k", normal, p[owner]) + room
+    return ObstaclePlanes(np.concatenate([walls.owner, owner]),
+                          np.concatenate([walls.normal, normal]),
                           np.concatenate([walls.offset, offset]))
 
 

@@ -52,6 +52,35 @@ def _interval(a, c, v_max):
     return lower, upper, (lower <= upper) & flat_ok
 
 
+def voronoi_rows(p0, pairs, radius: float):
+    """Buffered-Voronoi rows of ordered pairs ``(i, j)``: ``normal . (p_1 - p_0) <= room``
+    for robot ``i``, ``normal = -n_ij`` (``n_ij`` the unit vector from ``j`` to ``i``) and
+    ``room = max(0, d_ij - 2 radius) / 2``.  Returns ``(owner, normal, room)``."""
+    i, j = (np.asarray(v) for v in pairs)
+    rel = p0[i] - p0[j]
+    dist = np.maximum(np.linalg.norm(rel, axis=1), 1e-12)
+    return i, -rel / dist[:, None], np.maximum(dist - 2 * radius, 0.0) / 2
+
+
+def _hard_rows(p0, obstacles, pairs, radius):
+    """Hard rows on the first move ``m = p_1 - p_0``: ``(owner, normal, room)`` with
+    ``normal . m <= room``: the polytopes (relaxed to "no closer" when already violated)
+    and the buffered-Voronoi rows (:func:`voronoi_rows`)."""
+    owners, normals, rooms = [np.zeros(0, dtype=int)], [np.zeros((0, 2))], [np.zeros(0)]
+    if obstacles is not None and len(obstacles[0]):
+        owner, normal, offset = (np.asarray(v) for v in obstacles)
+        now = np.einsum("ki,ki->k", normal, p0[owner])
+        owners.append(owner)
+        normals.append(normal)
+        rooms.append(np.maximum(offset, now) - now)
+    if pairs is not None and len(pairs[0]):
+        owner, normal, room = voronoi_rows(p0, pairs, radius)
+        owners.append(owner)
+        normals.append(normal)
+        rooms.append(room)
+    return np.concatenate(owners), np.concatenate(normals), np.concatenate(rooms)
+
+
 def filter_first_move(states, inputs, model, *, radius: float, orca=None, obstacles=None,
                       pairs=None, candidates: int = 41) -> tuple[np.ndarray, np.ndarray,
                                                                   np.ndarray]:
@@ -95,25 +124,8 @@ def filter_first_move(states, inputs, model, *, radius: float, orca=None, obstac
     d = np.asarray(model.step.map(r)(x.T, unit.T)).T[:, :2] - p0       # (R, 2)
     v_max = model.input_upper[0]
 
-    hard_a, hard_c = [np.zeros((r, 0))], [np.ones((r, 0))]
-    if obstacles is not None and len(obstacles[0]):
-        owner, normal, offset = (np.asarray(v) for v in obstacles)
-        now = np.einsum("ki,ki->k", normal, p0[owner])
-        a, c = _padded(owner, np.einsum("ki,ki->k", normal, d[owner]),
-                       np.maximum(offset, now) - now, r)
-        hard_a.append(a)
-        hard_c.append(c)
-    if pairs is not None and len(pairs[0]):
-        i, j = (np.asarray(v) for v in pairs)
-        rel = p0[i] - p0[j]
-        dist = np.maximum(np.linalg.norm(rel, axis=1), 1e-12)
-        n = rel / dist[:, None]
-        a, c = _padded(i, -np.einsum("ki,ki->k", n, d[i]),
-                       np.maximum(dist - 2 * radius, 0.0) / 2, r)
-        hard_a.append(a)
-        hard_c.append(c)
-    a_h = np.concatenate(hard_a, axis=1)
-    c_h = np.concatenate(hard_c, axis=1)
+    owner, normal, room = _hard_rows(p0, obstacles, pairs, radius)
+    a_h, c_h = _padded(owner, np.einsum("ki,ki->k", normal, d[owner]), room, r)
     lo_h, hi_h, ok_h = _interval(a_h, c_h, v_max)
 
     planned = u[:, 0].copy()
@@ -144,27 +156,6 @@ def filter_first_move(states, inputs, model, *, radius: float, orca=None, obstac
     return u, np.abs(speed - planned) > 1e-9, ~ok_h
 
 
-def _hard_rows(p0, obstacles, pairs, radius, r):
-    """Hard rows on the first move ``m = p_1 - p_0``: ``(owner, normal, room)`` with
-    ``normal . m <= room`` (polytopes relaxed to "no closer" when already violated, and the
-    buffered-Voronoi rows), as in :func:`filter_first_move`."""
-    owners, normals, rooms = [np.zeros(0, dtype=int)], [np.zeros((0, 2))], [np.zeros(0)]
-    if obstacles is not None and len(obstacles[0]):
-        owner, normal, offset = (np.asarray(v) for v in obstacles)
-        now = np.einsum("ki,ki->k", normal, p0[owner])
-        owners.append(owner)
-        normals.append(normal)
-        rooms.append(np.maximum(offset, now) - now)
-    if pairs is not None and len(pairs[0]):
-        i, j = (np.asarray(v) for v in pairs)
-        rel = p0[i] - p0[j]
-        dist = np.maximum(np.linalg.norm(rel, axis=1), 1e-12)
-        owners.append(i)
-        normals.append(-rel / dist[:, None])
-        rooms.append(np.maximum(dist - 2 * radius, 0.0) / 2)
-    return np.concatenate(owners), np.concatenate(normals), np.concatenate(rooms)
-
-
 def filter_by_speed_scaling(states, inputs, model, *, radius: float, obstacles=None,
                             pairs=None, factors=None):
     """Any model that stands still at zero forward speed (Ackermann): the largest share of
@@ -184,7 +175,7 @@ def filter_by_speed_scaling(states, inputs, model, *, radius: float, obstacles=N
     x = np.asarray(states, dtype=float)
     u = np.array(inputs, dtype=float)
     r, nf = len(x), len(factors)
-    owner, normal, room = _hard_rows(x[:, :2], obstacles, pairs, radius, r)
+    owner, normal, room = _hard_rows(x[:, :2], obstacles, pairs, radius)
     if len(owner) == 0:
         return u, np.zeros(r, dtype=bool), np.zeros(r, dtype=bool)
     trial_u = np.repeat(u, nf, axis=0)

@@ -21,14 +21,10 @@ def test_exact_dmpc_solve(benchmark, name):
     benchmark.extra_info.update(states=model.n_x, inputs=model.n_u, success=sol.success)
 
 
-@pytest.mark.parametrize("n_robots", [25, 250, 1000])
-@pytest.mark.parametrize("with_rows", [False, True])
-def test_fast_dmpc_control_step(benchmark, n_robots, with_rows):
-    """One control step of the batched prototype: ORCA + obstacle rows + QPs for all."""
+def _crowd(n_robots):
+    """Differential-drive robots at about 4 m^2 each around a square obstacle, random
+    headings, waypoints straight along +x: the state both swarm benchmarks time."""
     from crover_opt.geometry import Polygon
-    from crover_opt.micro.fast_dmpc import FastDMPC
-    from crover_opt.micro.orca import neighbour_pairs, orca_half_planes
-    from crover_opt.micro.polytopes import obstacle_half_planes
 
     model = model_for_robot(load_robot("differential_drive"), dt=0.1)
     rng = np.random.default_rng(0)
@@ -38,6 +34,18 @@ def test_fast_dmpc_control_step(benchmark, n_robots, with_rows):
     x = np.c_[rng.uniform(0, side, (3 * n_robots, 2)), rng.uniform(-3, 3, 3 * n_robots)]
     x = x[obstacle[0].signed_distance(x[:, :2])[0] > 0.5][:n_robots]
     refs = x[:, None, :2] + np.linspace(0.1, 1.6, 16)[None, :, None] * [1.0, 0.0]
+    return model, obstacle, x, refs
+
+
+@pytest.mark.parametrize("n_robots", [25, 250, 1000])
+@pytest.mark.parametrize("with_rows", [False, True])
+def test_fast_dmpc_control_step(benchmark, n_robots, with_rows):
+    """One control step of the batched prototype: ORCA + obstacle rows + QPs for all."""
+    from crover_opt.micro.fast_dmpc import FastDMPC
+    from crover_opt.micro.orca import neighbour_pairs, orca_half_planes
+    from crover_opt.micro.polytopes import obstacle_half_planes
+
+    model, obstacle, x, refs = _crowd(n_robots)
     fast = FastDMPC(model, len(x))
 
     def step():
@@ -60,17 +68,9 @@ def test_swarm_control_step(benchmark, n_robots):
     """Issue 4's figure: one whole control step (neighbour search, ORCA, polytopes, the
     batched QPs, the first-move filter) for N differential-drive robots, with the share of
     each part and the time per robot in extra_info."""
-    from crover_opt.geometry import Polygon
     from crover_opt.micro.controller import SwarmController
 
-    model = model_for_robot(load_robot("differential_drive"), dt=0.1)
-    rng = np.random.default_rng(0)
-    side = 2.0 * np.sqrt(n_robots)  # about 4 m^2 per robot
-    obstacle = [Polygon.from_vertices([[0.4 * side, 0.4 * side], [0.6 * side, 0.4 * side],
-                                       [0.6 * side, 0.6 * side], [0.4 * side, 0.6 * side]])]
-    x = np.c_[rng.uniform(0, side, (3 * n_robots, 2)), rng.uniform(-3, 3, 3 * n_robots)]
-    x = x[obstacle[0].signed_distance(x[:, :2])[0] > 0.5][:n_robots]
-    refs = x[:, None, :2] + np.linspace(0.1, 1.6, 16)[None, :, None] * [1.0, 0.0]
+    model, obstacle, x, refs = _crowd(n_robots)
     v = np.c_[np.cos(x[:, 2]), np.sin(x[:, 2])] * 0.5
     ctl = SwarmController(model, len(x), obstacle)
     reports = []
