@@ -47,8 +47,8 @@ from ..micro.dmpc import DMPCConfig
 from ..micro.models import model_for_robot
 from .metrics import arrived, trajectory_metrics
 
-__all__ = ["Faults", "LoopConfig", "RunResult", "run_closed_loop", "apf_config_for",
-           "first_transport", "graph_paths"]
+__all__ = ["Faults", "LoopConfig", "RunResult", "GuidedStep", "GMMGuidance", "run_closed_loop",
+           "apf_config_for", "first_transport", "graph_paths"]
 
 
 @dataclass(frozen=True)
@@ -253,15 +253,122 @@ def _gmm_record(gmm: GaussianMixture) -> dict:
             "covariances": gmm.covariances.tolist()}
 
 
+@dataclass
+class GuidedStep:
+    """What a guidance hands the control loop for one macro step.
+
+    waypoints : (S + 1, N, 2) waypoints at ``s * period``, s = 0..S (the first is where the
+        robots are)
+    steps : controller steps of this macro step
+    period : seconds between waypoints
+    record : the step's entry of plan.json (or None)
+    failures : solver failures of the planning, counted in ``solver_failures``
+    t_plan, t_waypoints : wall seconds of the planning (t_p) and of the waypoints (t_c)
+    """
+
+    waypoints: np.ndarray
+    steps: int
+    period: float
+    record: dict | None
+    failures: int
+    t_plan: float
+    t_waypoints: float
+
+
+class GMMGuidance:
+    """C-ROVER's macroscopic stage as the loop's guidance: lines 2, 4-6 and 10 of Alg. 3.
+
+    ``planner`` is a :class:`MacroPlanner` (C-ROVER, or kappa = 0 for the ablation) or any
+    object with its interface (the CC-ADOC baseline's planner).
+    """
+
+    name = "crover"
+
+    def __init__(self, scenario, planner, model, cfg: LoopConfig) -> None:
+        self.scenario, self.planner, self.model, self.cfg = scenario, planner, model, cfg
+        self.obstacles = scenario.convex_obstacles
+        self.state = None
+        self._planned = None
+        self._result = None
+        self._final = False
+
+    @property
+    def kappa(self):
+        return getattr(self.planner.gcs, "kappa", None)
+
+    def start(self, positions) -> None:                               # line 2
+        self.state = initial_gmm(positions, seed=self.scenario.swarm.seed)
+
+    def step(self, p_now, macro_step: int) -> GuidedStep:
+        from ..macro.transport import TRACKING_SPEED_FRACTION
+
+        cfg, model, planner, state = self.cfg, self.model, self.planner, self.state
+        t0 = time.perf_counter()                                      # line 4: OptiGMM
+        problem, result = planner.plan(state)
+        coupling, planned = first_transport(problem, result)
+        final = planner.at_target(planned)
+        if final:   # the last approach: into the target mixture itself
+            planned = self.scenario.swarm.target
+            coupling = w2_mixture(state, planned)[1]
+        t_plan = time.perf_counter() - t0
+        # The step lasts what its longest planned move needs at the tracking speed
+        # (at most the nominal step, which covers a whole transport radius).
+        duration = planner.step_duration
+        if cfg.adaptive_step:
+            duration = min(duration, max(
+                cfg.min_step_fraction * duration,
+                _longest_move(state, planned, coupling)
+                / (TRACKING_SPEED_FRACTION * model.v_max)))
+        steps = max(1, int(round(duration / model.dt)))
+        n_apf = max(2, int(round(duration / cfg.apf_period)))
+        period = steps * model.dt / n_apf
+        # lines 5-6: interpolated GMMs and APF waypoints
+        t0 = time.perf_counter()
+        mixtures = [interpolate_mixtures(state, planned, s / n_apf, plan=coupling)
+                    for s in range(1, n_apf + 1)]
+        ends = transport_targets(p_now, state, planned, coupling)
+        t_frac = np.linspace(0.0, 1.0, n_apf + 1)[:, None, None]
+        carrier = p_now[None] + t_frac * (ends - p_now)[None]
+        stray = state.mahalanobis(p_now).min(axis=1) > cfg.straggler_mahalanobis
+        if np.any(stray):
+            carrier[:, stray] = graph_paths(p_now[stray], planner.graph,
+                                            0.9 * model.v_max * steps * model.dt, n_apf)
+        apf = cfg.apf or apf_config_for(self.scenario, model)
+        waypoints = apf_waypoints(p_now, mixtures, model.radius, self.scenario.convex_obstacles,
+                                  apf, carrier=carrier)
+        t_waypoints = time.perf_counter() - t0
+        record = None
+        if cfg.record_every_macro:
+            record = {"macro_step": macro_step, "state": _gmm_record(state),
+                      "planned": _gmm_record(planned),
+                      "optigmm": {"status": result.status, "iterations": result.iterations,
+                                  "objective": result.objective,
+                                  "max_cvar_violation": result.max_cvar_violation,
+                                  "time_s": result.time_s}}
+        self._planned, self._result, self._final = planned, result, final
+        return GuidedStep(waypoints, steps, period, record, int(result.failures), t_plan,
+                          t_waypoints)
+
+    def observe(self, positions) -> int:                              # line 10: EstGMM
+        planned = self._planned if self._final else self.planner.next_state(self._result)
+        est = self.planner.estimate(positions, planned)
+        self.state = est.gmm
+        return int(est.n_outliers)
+
+
 def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
-                    kappa: float | None = None) -> RunResult:
-    """Alg. 3 on ``scenario``; returns the (possibly partial) run with its metrics."""
+                    kappa: float | None = None, guidance=None) -> RunResult:
+    """Alg. 3 on ``scenario``; returns the (possibly partial) run with its metrics.
+
+    ``guidance`` (default: :class:`GMMGuidance` over ``planner``, itself by default a
+    :class:`MacroPlanner` of the scenario) makes the waypoints of every macro step; the
+    baselines of :mod:`crover_opt.baselines` bring their own.
+    """
     cfg = config or LoopConfig()
     wall0 = time.perf_counter()
     ctrl_cfg = scenario.controller
     model = model_for_robot(scenario.swarm.robot, dt=ctrl_cfg.dt)
     control = cfg.control or ControlConfig(dmpc=DMPCConfig(horizon=ctrl_cfg.horizon))
-    apf = cfg.apf or apf_config_for(scenario, model)
     n = scenario.n_robots
     dt = model.dt
     max_time = cfg.max_time if cfg.max_time is not None else scenario.swarm.max_time
@@ -274,8 +381,10 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
 
     t_p = t_c = t_est = 0.0
     t0 = time.perf_counter()
-    planner = planner or MacroPlanner(scenario, kappa=kappa)         # line 1 (cached)
-    controller = SwarmController(model, n, scenario.convex_obstacles, config=control)
+    if guidance is None:
+        planner = planner or MacroPlanner(scenario, kappa=kappa)     # line 1 (cached)
+        guidance = GMMGuidance(scenario, planner, model, cfg)
+    controller = SwarmController(model, n, guidance.obstacles, config=control)
     start = scenario.start_positions
     heading0 = _initial_headings(start, target)
     states = np.array([model.initial_state(p, h) for p, h in zip(start, heading0,
@@ -299,12 +408,11 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
     control_steps = 0
     stopped = None
     macro_steps = 0
-    from ..macro.transport import TRACKING_SPEED_FRACTION
     max_steps_total = int(np.ceil(max_time / dt - 1e-9))
     progress = _progress(cfg.progress, max_steps_total, scenario.name)
 
     t0 = time.perf_counter()
-    state = initial_gmm(measured(start), seed=scenario.swarm.seed)             # line 2
+    guidance.start(measured(start))                                   # line 2
     t_est += time.perf_counter() - t0
     t_p += time.perf_counter() - t0
     try:
@@ -313,56 +421,17 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
                 if cfg.max_macro_steps is not None and macro_steps >= cfg.max_macro_steps:
                     stopped = "max_macro_steps"
                     break
-                # line 4: OptiGMM
-                t0 = time.perf_counter()
-                problem, result = planner.plan(state)
-                failures += result.failures
-                coupling, planned = first_transport(problem, result)
-                final = planner.at_target(planned)
-                if final:   # the last approach: into the target mixture itself
-                    planned = scenario.swarm.target
-                    coupling = w2_mixture(state, planned)[1]
-                t_p += time.perf_counter() - t0
-                # The step lasts what its longest planned move needs at the tracking speed
-                # (at most the nominal step, which covers a whole transport radius).
-                duration = planner.step_duration
-                if cfg.adaptive_step:
-                    duration = min(duration, max(
-                        cfg.min_step_fraction * duration,
-                        _longest_move(state, planned, coupling)
-                        / (TRACKING_SPEED_FRACTION * model.v_max)))
-                steps_per_macro = max(1, int(round(duration / dt)))
-                n_apf = max(2, int(round(duration / cfg.apf_period)))
-                apf_period = steps_per_macro * dt / n_apf
-                # lines 5-6: interpolated GMMs and APF waypoints
-                t0 = time.perf_counter()
-                mixtures = [interpolate_mixtures(state, planned, s / n_apf, plan=coupling)
-                            for s in range(1, n_apf + 1)]
-                p_now = measured(states[:, :2])
-                ends = transport_targets(p_now, state, planned, coupling)
-                t_frac = np.linspace(0.0, 1.0, n_apf + 1)[:, None, None]
-                carrier = p_now[None] + t_frac * (ends - p_now)[None]
-                stray = state.mahalanobis(p_now).min(axis=1) > cfg.straggler_mahalanobis
-                if np.any(stray):
-                    carrier[:, stray] = graph_paths(p_now[stray], planner.graph,
-                                                    0.9 * model.v_max * steps_per_macro * dt,
-                                                    n_apf)
-                waypoints = apf_waypoints(p_now, mixtures, model.radius,
-                                          scenario.convex_obstacles, apf, carrier=carrier)
-                dt_apf = time.perf_counter() - t0
-                t_c += dt_apf
-                control_times["apf"] += dt_apf
-                if cfg.record_every_macro:
-                    plans.append({"macro_step": macro_steps, "state": _gmm_record(state),
-                                  "planned": _gmm_record(planned),
-                                  "optigmm": {"status": result.status,
-                                              "iterations": result.iterations,
-                                              "objective": result.objective,
-                                              "max_cvar_violation": result.max_cvar_violation,
-                                              "time_s": result.time_s}})
+                guided = guidance.step(measured(states[:, :2]), macro_steps)  # lines 4-6
+                failures += guided.failures
+                t_p += guided.t_plan
+                t_c += guided.t_waypoints
+                control_times["apf"] += guided.t_waypoints
+                if guided.record is not None:
+                    plans.append(guided.record)
+                waypoints, apf_period = guided.waypoints, guided.period
                 # lines 7-9: DMPC every controller step, the robots move
                 horizon_times = dt * np.arange(1, controller.horizon + 1)
-                for j in range(steps_per_macro):
+                for j in range(guided.steps):
                     refs = _reference(waypoints, apf_period, j * dt + horizon_times)
                     t0 = time.perf_counter()
                     seen = states.copy()
@@ -406,12 +475,8 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
                 macro_steps += 1
                 if stopped is not None:
                     break
-                # line 10: EstGMM from the robots' positions
                 t0 = time.perf_counter()
-                est = planner.estimate(measured(states[:, :2]),
-                                       planned if final else planner.next_state(result))
-                state = est.gmm
-                outliers.append(est.n_outliers)
+                outliers.append(guidance.observe(measured(states[:, :2])))   # line 10
                 t_est += time.perf_counter() - t0
                 t_p += time.perf_counter() - t0
     except KeyboardInterrupt:
@@ -426,12 +491,14 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
         plans=plans, stuck=stuck, outliers=outliers, control_times=control_times,
         control_steps=control_steps, qp_inaccurate=inaccurate, t_est_s=t_est,
         filtered=filtered)
-    run.metrics = run_metrics(run, setup_s=setup_s, kappa=planner.gcs.kappa
-                              if hasattr(planner.gcs, "kappa") else kappa)
+    run.metrics = run_metrics(run, setup_s=setup_s, kappa=guidance.kappa
+                              if guidance.kappa is not None else kappa,
+                              method=getattr(guidance, "name", "crover"))
     return run
 
 
-def run_metrics(run: RunResult, *, setup_s: float = 0.0, kappa=None) -> dict:
+def run_metrics(run: RunResult, *, setup_s: float = 0.0, kappa=None,
+                method: str = "crover") -> dict:
     """metrics.json: INTERFACE.md section 4 plus timing shares and fault counts."""
     sc = run.scenario
     traj = trajectory_metrics(run.positions, run.dt, run.radius, sc.obstacles,
@@ -441,7 +508,8 @@ def run_metrics(run: RunResult, *, setup_s: float = 0.0, kappa=None) -> dict:
     success = run.stopped == "arrived" and not contact
     n_ctl = max(run.control_steps, 1)
     return {
-        "scenario": sc.name, "n_robots": int(sc.n_robots), "seed": int(sc.swarm.seed),
+        "scenario": sc.name, "method": method, "n_robots": int(sc.n_robots),
+        "seed": int(sc.swarm.seed),
         "alpha": float(sc.planner.alpha),
         "kappa": float(kappa if kappa is not None else sc.planner.kappa),
         "success": bool(success), "stopped": run.stopped, "contact": bool(contact),
