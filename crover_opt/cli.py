@@ -55,6 +55,12 @@ _positive_float = _number(float, 0.0, strict=True)
 _float = _number(float)
 
 
+def _method_choices() -> tuple[str, ...]:
+    from .baselines import METHODS, PLANNED_METHODS
+
+    return METHODS + PLANNED_METHODS
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="crover", description="C-ROVER: risk-aware swarm motion planning")
     parser.add_argument("--version", action="version", version=f"crover {__version__}")
@@ -68,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=_nonnegative_int, metavar="S")
     run.add_argument("--alpha", type=_float, metavar="A")
     run.add_argument("--kappa", type=_float, metavar="K")
+    run.add_argument("--method", default="crover", choices=_method_choices(),
+                     help="crover (default), or a baseline: kappa0, cc-adoc, pc")
     run.add_argument("--out", type=Path, metavar="DIR")
     run.add_argument("--force", action="store_true", help="write into a non-empty --out DIR")
     run.add_argument("--max-macro-steps", type=_positive_int, metavar="K")
@@ -99,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("sweep_file", type=Path, metavar="SWEEP.toml")
     sweep.add_argument("--scheduler", metavar="ADDRESS")
     sweep.add_argument("--out", type=Path, metavar="DIR")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bar")
+    sweep.add_argument("--progress", action="store_true",
+                       help="a progress bar even when stderr is not a terminal")
     return parser
 
 
@@ -139,7 +150,8 @@ def _default_out(scenario) -> Path:
 
 
 def _cmd_run(args) -> int:
-    from .sim.loop import LoopConfig, run_closed_loop
+    from .baselines import run_method
+    from .sim.loop import LoopConfig
     from .sim.record import write_run
 
     scenario = _load(args)
@@ -148,13 +160,13 @@ def _cmd_run(args) -> int:
     config = LoopConfig(max_macro_steps=args.max_macro_steps, max_time=args.max_time,
                         max_wall_time=args.max_wall_time,
                         progress=not args.quiet and sys.stderr.isatty() or args.progress)
-    run = run_closed_loop(scenario, config)
+    run = run_method(scenario, args.method, config)
     paths = write_run(run, out)
     m = run.metrics
     dij = "n/a" if m["min_dij_m"] is None else f"{m['min_dij_m']:.3f} m"
     dio = "n/a" if m["min_dio_m"] is None else f"{m['min_dio_m']:.3f} m"
-    print(f"{scenario.name}: {m['n_robots']} robots, {m['stopped']} after {m['macro_steps']} "
-          f"macro steps / {m['sim_time_s']:.1f} s simulated, reached "
+    print(f"{scenario.name} ({args.method}): {m['n_robots']} robots, {m['stopped']} after "
+          f"{m['macro_steps']} macro steps / {m['sim_time_s']:.1f} s simulated, reached "
           f"{100 * m['reached_fraction']:.1f}%, min d_ij {dij}, min d_io {dio}, "
           f"t {m['t_s']:.1f} s (t_p {m['t_p_s']:.1f} s, t_c {m['t_c_s']:.1f} s), "
           f"solver failures {m['solver_failures']}")
@@ -245,9 +257,22 @@ def _cmd_reproduce(_args) -> int:
 
 
 def _cmd_sweep(args) -> int:
+    from .sweep import load_sweep, run_sweep
+
     if not args.sweep_file.is_file():
         raise _UsageError(f"{args.sweep_file}: sweep: no such file")
-    raise NotImplementedYet("sweep is not implemented yet")
+    sweep = load_sweep(args.sweep_file)
+    out = args.out or Path("results") / "sweeps" / sweep.name
+    rows = run_sweep(sweep, out, scheduler=args.scheduler,
+                     progress=not args.quiet and sys.stderr.isatty() or args.progress)
+    failed = [r for r in rows if r["status"] != "done"]
+    ok = sum(1 for r in rows if r["status"] == "done" and r.get("success"))
+    print(f"sweep {sweep.name}: {len(rows)} runs, {ok} succeeded, "
+          f"{len(rows) - ok - len(failed)} finished without success, {len(failed)} failed")
+    for r in failed:
+        print(f"  failed: {r['run_id']}: {r['error']}")
+    print(f"table: {out / 'table.csv'} and {out / 'table.parquet'}")
+    return EXIT_TASK_FAILED if failed else EXIT_OK
 
 
 _COMMANDS = {
@@ -271,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except NotImplementedYet as exc:
+    except (NotImplementedYet, NotImplementedError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_INTERNAL
     except KeyboardInterrupt:

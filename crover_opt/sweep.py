@@ -1,0 +1,335 @@
+"""Sweeps: a grid of closed-loop runs executed on Dask (``crover sweep SWEEP.toml``).
+
+A sweep file names the grid and, optionally, bounds per run and the local cluster::
+
+    name = "table2"                        # optional, defaults to the file name
+    [grid]                                 # every list optional but scenarios
+    scenarios = ["scenario1", "scenario2"] # bundled names or paths
+    robots = [25, 50]                      # omitted: the scenario's own
+    methods = ["crover", "cc-adoc"]        # crover_opt.baselines.METHODS
+    alpha = [0.05, 0.3]                    # omitted: the scenario's
+    kappa = [5.0]                          # omitted: the scenario's
+    seeds = [0, 1]                         # omitted: the scenario's
+    [run]
+    max_time = 600.0                       # simulated seconds (omitted: the scenario's)
+    max_wall_time = 1800.0                 # wall seconds per run (omitted: none)
+    max_macro_steps = 40
+    pictures = true                        # trajectories.png of every run
+    [cluster]                              # a LocalCluster, unless --scheduler is given
+    workers = 2
+    threads_per_worker = 1
+
+Every run goes to ``OUT/runs/<run id>/`` with the files of ``crover run``; the worker writes
+them (a remote cluster needs OUT on a file system it shares).  ``metrics.json`` is written
+last, so a run folder with it is finished: a second invocation skips it (resumable).  A run
+that raises is recorded in ``OUT/runs/<run id>/failed.json`` (and retried on the next
+invocation); the others go on.  The table of every run, finished or failed, is
+``OUT/table.csv`` and ``OUT/table.parquet``: the grid's parameters, ``status``, ``error`` and
+every key of metrics.json (lists and dicts as JSON text), rewritten atomically as runs end.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import sys
+import time
+import tomllib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from .errors import ScenarioError
+
+__all__ = ["RunSpec", "SweepSpec", "load_sweep", "run_sweep", "run_one", "read_table",
+           "TABLE_FIRST_COLUMNS"]
+
+TABLE_FIRST_COLUMNS = ("run_id", "scenario", "method", "n_robots", "alpha", "kappa", "seed",
+                       "status", "error")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep; ``None`` keeps the scenario file's value."""
+
+    scenario: str
+    method: str = "crover"
+    robots: int | None = None
+    alpha: float | None = None
+    kappa: float | None = None
+    seed: int | None = None
+    max_time: float | None = None
+    max_wall_time: float | None = None
+    max_macro_steps: int | None = None
+    picture: bool = True
+
+    @property
+    def run_id(self) -> str:
+        name = Path(self.scenario).stem if self.scenario.endswith(".toml") else self.scenario
+        parts = [name, self.method]
+        for label, value in (("n", self.robots), ("a", self.alpha), ("k", self.kappa),
+                             ("s", self.seed)):
+            if value is not None:
+                parts.append(f"{label}{value:g}")
+        return "-".join(parts)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    name: str
+    runs: tuple[RunSpec, ...]
+    workers: int = 2
+    threads_per_worker: int = 1
+
+
+def _fail(path, field, problem):
+    return ScenarioError(str(path), field, problem)
+
+
+def _list(table, key, kind, path, allow_none=True):
+    if key not in table:
+        return [None] if allow_none else None
+    values = table[key]
+    if not isinstance(values, list) or not values:
+        raise _fail(path, f"grid.{key}", "must be a non-empty list")
+    out = []
+    for v in values:
+        if kind is float and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        if not isinstance(v, kind) or isinstance(v, bool):
+            raise _fail(path, f"grid.{key}", f"must hold {kind.__name__} values, got {v!r}")
+        out.append(v)
+    return out
+
+
+def load_sweep(path) -> SweepSpec:
+    """Read and validate a sweep file; every scenario of the grid is loaded once to check it."""
+    from .baselines import METHODS, PLANNED_METHODS
+    from .scenario import load_scenario
+
+    path = Path(path)
+    if not path.is_file():
+        raise _fail(path, "file", "no such file")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise _fail(path, "toml", f"invalid TOML: {exc}") from None
+    grid = data.get("grid")
+    if not isinstance(grid, dict):
+        raise _fail(path, "grid", "missing [grid] table")
+    scenarios = _list(grid, "scenarios", str, path, allow_none=False)
+    if scenarios is None:
+        raise _fail(path, "grid.scenarios", "missing required value")
+    robots = _list(grid, "robots", int, path)
+    methods = _list(grid, "methods", str, path) if "methods" in grid else ["crover"]
+    for m in methods:
+        if m not in METHODS + PLANNED_METHODS:
+            raise _fail(path, "grid.methods", f"unknown method {m!r}; choose from "
+                        f"{', '.join(METHODS)}")
+    alphas = _list(grid, "alpha", float, path)
+    kappas = _list(grid, "kappa", float, path)
+    seeds = _list(grid, "seeds", int, path)
+    run = data.get("run", {})
+    cluster = data.get("cluster", {})
+    bounds = {}
+    for key, kind in (("max_time", float), ("max_wall_time", float), ("max_macro_steps", int)):
+        if key in run:
+            value = run[key]
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or value <= 0:
+                raise _fail(path, f"run.{key}", f"must be a positive number, got {value!r}")
+            bounds[key] = kind(value)
+    picture = bool(run.get("pictures", True))
+    for name in scenarios:          # refuse a bad grid before any work starts
+        for n, a, k, s in itertools.product(robots, alphas, kappas, seeds):
+            load_scenario(name, robots=n, alpha=a, kappa=k, seed=s)
+    runs = tuple(RunSpec(scenario=sc, method=m, robots=n, alpha=a, kappa=k, seed=s,
+                         picture=picture, **bounds)
+                 for sc, m, n, a, k, s in itertools.product(scenarios, methods, robots, alphas,
+                                                            kappas, seeds))
+    workers = int(cluster.get("workers", 2))
+    threads = int(cluster.get("threads_per_worker", 1))
+    if workers < 1 or threads < 1:
+        raise _fail(path, "cluster", "workers and threads_per_worker must be >= 1")
+    return SweepSpec(name=str(data.get("name", path.stem)), runs=runs, workers=workers,
+                     threads_per_worker=threads)
+
+
+def run_one(spec: RunSpec, out_dir: str) -> dict:
+    """Run ``spec`` into ``out_dir`` (on a Dask worker); returns its table row.
+
+    Never raises: a failure is written to ``failed.json`` and returned as a failed row.
+    """
+    import traceback
+
+    from .sim.record import atomic_write_json
+
+    out = Path(out_dir)
+    row = _spec_row(spec)
+    try:
+        from .baselines import run_method
+        from .scenario import load_scenario
+        from .sim.loop import LoopConfig
+        from .sim.record import write_run
+
+        scenario = load_scenario(spec.scenario, robots=spec.robots, seed=spec.seed,
+                                 alpha=spec.alpha, kappa=spec.kappa)
+        config = LoopConfig(max_time=spec.max_time, max_wall_time=spec.max_wall_time,
+                            max_macro_steps=spec.max_macro_steps)
+        run = run_method(scenario, spec.method, config)
+        write_run(run, out, picture=spec.picture)
+        (out / "failed.json").unlink(missing_ok=True)
+        return _row(spec, "done", "", run.metrics)
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # recorded, the sweep goes on
+        message = f"{type(exc).__name__}: {exc}"
+        atomic_write_json(out / "failed.json", {**row, "status": "failed", "error": message,
+                                                "traceback": traceback.format_exc()})
+        return {**row, "status": "failed", "error": message}
+
+
+def _spec_row(spec: RunSpec) -> dict:
+    return {"run_id": spec.run_id, "scenario": spec.scenario, "method": spec.method,
+            "n_robots": spec.robots, "alpha": spec.alpha, "kappa": spec.kappa,
+            "seed": spec.seed, "status": "pending", "error": ""}
+
+
+def _row(spec: RunSpec, status: str, error: str, metrics: dict) -> dict:
+    row = _spec_row(spec)
+    for key, value in metrics.items():
+        row[key] = json.dumps(value) if isinstance(value, (list, dict)) else value
+    row.update(run_id=spec.run_id, scenario=spec.scenario, status=status, error=error)
+    return row
+
+
+def finished_row(spec: RunSpec, run_dir: Path) -> dict | None:
+    """The row of a run already on disk (its metrics.json), or None."""
+    path = run_dir / "metrics.json"
+    if not path.is_file():
+        return None
+    try:
+        metrics = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return _row(spec, "done", "", metrics)
+
+
+def _columns(rows: list[dict]) -> list[str]:
+    cols = list(TABLE_FIRST_COLUMNS)
+    for row in rows:
+        cols.extend(k for k in row if k not in cols)
+    return cols
+
+
+def write_table(rows: list[dict], out: Path) -> None:
+    """``table.csv`` and ``table.parquet`` of ``rows`` (atomically)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from .sim.record import atomic_write_bytes, atomic_write_text
+
+    rows = sorted(rows, key=lambda r: r["run_id"])
+    cols = _columns(rows)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=cols, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({c: ("" if row.get(c) is None else row.get(c)) for c in cols})
+    atomic_write_text(out / "table.csv", text.getvalue())
+    columns = {c: _column([row.get(c) for row in rows]) for c in cols}
+    buffer = pa.BufferOutputStream()
+    pq.write_table(pa.table(columns), buffer)
+    atomic_write_bytes(out / "table.parquet", buffer.getvalue().to_pybytes())
+
+
+def _column(values: list) -> list:
+    """One Parquet column: numbers as float (int if all are), bools, else text."""
+    kinds = {type(v) for v in values if v is not None}
+    if kinds and kinds <= {int, float}:
+        return values if kinds == {int} else [None if v is None else float(v) for v in values]
+    if kinds <= {bool} or kinds <= {str}:
+        return values
+    return [None if v is None else str(v) for v in values]
+
+
+def read_table(out) -> list[dict]:
+    """The rows of ``OUT/table.parquet`` as dicts."""
+    import pyarrow.parquet as pq
+
+    return pq.read_table(Path(out) / "table.parquet").to_pylist()
+
+
+def run_sweep(sweep: SweepSpec, out, *, scheduler: str | None = None, progress: bool = True,
+              client=None) -> list[dict]:
+    """Run every run of ``sweep`` not yet finished in ``out``; returns all the rows.
+
+    ``client``: an existing ``dask.distributed.Client``; otherwise one is made for
+    ``scheduler`` (an address) or for a LocalCluster of ``sweep.workers`` processes.
+    """
+    from .sim.record import atomic_write_json
+
+    out = Path(out)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "sweep.json", {
+        "name": sweep.name, "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "runs": [asdict(r) | {"run_id": r.run_id} for r in sweep.runs]})
+    rows: dict[str, dict] = {}
+    todo = []
+    for spec in sweep.runs:
+        row = finished_row(spec, out / "runs" / spec.run_id)
+        if row is not None:
+            rows[spec.run_id] = row
+        else:
+            todo.append(spec)
+    if todo:
+        own = client is None
+        cluster = None
+        if own:
+            from dask.distributed import Client, LocalCluster
+
+            if scheduler:
+                client = Client(scheduler)
+            else:
+                cluster = LocalCluster(n_workers=min(sweep.workers, len(todo)),
+                                       threads_per_worker=sweep.threads_per_worker,
+                                       processes=True, dashboard_address=None)
+                client = Client(cluster)
+        try:
+            _execute(client, todo, out, rows, progress)
+        finally:
+            if own:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+    write_table(list(rows.values()), out)
+    return [rows[s.run_id] for s in sweep.runs if s.run_id in rows]
+
+
+def _execute(client, todo, out: Path, rows: dict, progress: bool) -> None:
+    from dask.distributed import as_completed
+    from tqdm import tqdm
+
+    futures = {client.submit(run_one, spec, str(out / "runs" / spec.run_id), pure=False,
+                             key=f"run-{spec.run_id}"): spec for spec in todo}
+    bar = tqdm(total=len(todo), desc="sweep", unit="run", file=sys.stderr,
+               disable=not progress)
+    try:
+        for future in as_completed(futures):
+            spec = futures[future]
+            try:
+                row = future.result()
+            except Exception as exc:  # the worker died: recorded like a failed run
+                row = {**_spec_row(spec), "status": "failed",
+                       "error": f"{type(exc).__name__}: {exc}"}
+            rows[spec.run_id] = row
+            write_table(list(rows.values()), out)
+            bar.update(1)
+            bar.set_postfix_str(f"{spec.run_id}: {row['status']}")
+    except KeyboardInterrupt:
+        for future in futures:
+            future.cancel()
+        write_table(list(rows.values()), out)
+        raise
+    finally:
+        bar.close()
