@@ -102,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     repro = sub.add_parser("reproduce", help="regenerate the paper's tables and figures")
     repro.add_argument("--quick", action="store_true")
     repro.add_argument("--out", type=Path, default=Path("results"), metavar="DIR")
+    repro.add_argument("--quiet", action="store_true", help="no progress bar")
+    repro.add_argument("--progress", action="store_true",
+                       help="a progress bar even when stderr is not a terminal")
 
     sweep = sub.add_parser("sweep", help="a grid of runs on Dask")
     sweep.add_argument("sweep_file", type=Path, metavar="SWEEP.toml")
@@ -252,8 +255,17 @@ def _dump_state(path: Path, step, scenario) -> None:
                  source_covs=step.state.covariances)
 
 
-def _cmd_reproduce(_args) -> int:
-    raise NotImplementedYet("reproduce is not implemented yet")
+def _cmd_reproduce(args) -> int:
+    from .reproduce import FULL, QUICK, reproduce
+
+    profile = QUICK if args.quick else FULL
+    command = "crover reproduce" + (" --quick" if args.quick else "") + \
+        (f" --out {args.out}" if str(args.out) != "results" else "")
+    written = reproduce(args.out, profile, command=command,
+                        progress=not args.quiet and sys.stderr.isatty() or args.progress)
+    print(f"reproduce ({profile.name}): tables and figures in {args.out}/ "
+          f"(claims: {written['readme']})")
+    return EXIT_OK
 
 
 def _cmd_sweep(args) -> int:

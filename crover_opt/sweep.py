@@ -311,7 +311,8 @@ def _execute(client, todo, out: Path, rows: dict, progress: bool) -> None:
     from tqdm import tqdm
 
     futures = {client.submit(run_one, spec, str(out / "runs" / spec.run_id), pure=False,
-                             key=f"run-{spec.run_id}"): spec for spec in todo}
+                             key=f"run-{spec.run_id}", priority=-i): spec
+               for i, spec in enumerate(todo)}
     bar = tqdm(total=len(todo), desc="sweep", unit="run", file=sys.stderr,
                disable=not progress)
     try:

@@ -99,19 +99,10 @@ def _gmm_from_record(record):
                            np.asarray(record["covariances"]))
 
 
-def plot_run(scenario, positions, plans, path, *, metrics=None, snapshots: int = 4,
-             max_paths: int = 400) -> None:
-    """A run drawn like the paper's Fig. 6: obstacles, start circles, end diamonds, paths,
-    and the swarm GMM at a few macro steps (ellipses at one standard deviation).
-
-    Parameters
-    ----------
-    positions : (T + 1, N, 2) recorded centres
-    plans : the ``plan.json`` records (a dict per macro step with ``state``)
-    max_paths : at most this many robots' paths are drawn (every robot's start and end is)
-    """
+def draw_run(ax, scenario, positions, plans, *, metrics=None, snapshots: int = 4,
+             max_paths: int = 400, title: str | None = None) -> None:
+    """A run drawn like the paper's Fig. 6 into ``ax`` (see :func:`plot_run`)."""
     positions = np.asarray(positions)
-    fig, ax = plt.subplots(figsize=(7.5, 6))
     draw_obstacles(ax, scenario.obstacles)
     draw_gmm(ax, scenario.swarm.target, color="tab:green", n_std=2.0, alpha=0.15)
     cmap = plt.get_cmap("viridis")
@@ -138,7 +129,8 @@ def plot_run(scenario, positions, plans, path, *, metrics=None, snapshots: int =
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    title = f"{scenario.name}: {n} robots"
+    if title is None:
+        title = f"{scenario.name}: {n} robots"
     if metrics:
         dij, dio = metrics.get("min_dij_m"), metrics.get("min_dio_m")
         title += (f", {metrics['stopped']} at {metrics['sim_time_s']:.0f} s, "
@@ -146,6 +138,22 @@ def plot_run(scenario, positions, plans, path, *, metrics=None, snapshots: int =
                   + (f", min d_ij {dij:.2f} m" if dij is not None else "")
                   + (f", min d_io {dio:.2f} m" if dio is not None else ""))
     ax.set_title(title, fontsize=9)
+
+
+def plot_run(scenario, positions, plans, path, *, metrics=None, snapshots: int = 4,
+             max_paths: int = 400) -> None:
+    """A run drawn like the paper's Fig. 6: obstacles, start circles, end diamonds, paths,
+    and the swarm GMM at a few macro steps (ellipses at one standard deviation).
+
+    Parameters
+    ----------
+    positions : (T + 1, N, 2) recorded centres
+    plans : the ``plan.json`` records (a dict per macro step with ``state``)
+    max_paths : at most this many robots' paths are drawn (every robot's start and end is)
+    """
+    fig, ax = plt.subplots(figsize=(7.5, 6))
+    draw_run(ax, scenario, positions, plans, metrics=metrics, snapshots=snapshots,
+             max_paths=max_paths)
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     _save_atomically(fig, path, dpi=110)
