@@ -293,7 +293,7 @@ def run_sweep(sweep: SweepSpec, out, *, scheduler: str | None = None, progress: 
             else:
                 cluster = LocalCluster(n_workers=min(sweep.workers, len(todo)),
                                        threads_per_worker=sweep.threads_per_worker,
-                                       processes=True, dashboard_address=None)
+                                       processes=True, dashboard_address=":0")
                 client = Client(cluster)
         try:
             _execute(client, todo, out, rows, progress)

@@ -1,0 +1,137 @@
+"""crover sweep: a grid on Dask, resumable, failures recorded, CSV and Parquet tables."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import pytest
+
+from crover_opt.cli import main
+from crover_opt.sweep import load_sweep, read_table
+
+SWEEP = """
+name = "smoke"
+[grid]
+scenarios = ["uav_lab"]
+robots = [4]
+methods = ["crover", "pc", "fc"]
+seeds = [0, 1]
+[run]
+max_macro_steps = 1
+pictures = false
+[cluster]
+workers = 2
+"""
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sweep")
+    spec = root / "smoke.toml"
+    spec.write_text(SWEEP)
+    out = root / "out"
+    status = main(["sweep", str(spec), "--out", str(out), "--quiet"])
+    return spec, out, status
+
+
+def _csv_rows(out):
+    with open(out / "table.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_grid_expands_and_failures_are_recorded(swept):
+    spec, out, status = swept
+    assert status == 3                                   # two runs raised
+    rows = {r["run_id"]: r for r in _csv_rows(out)}
+    assert len(rows) == 6
+    failed = [r for r in rows.values() if r["status"] == "failed"]
+    assert sorted(r["run_id"] for r in failed) == ["uav_lab-fc-n4-s0", "uav_lab-fc-n4-s1"]
+    for r in failed:
+        assert "NotImplementedError" in r["error"]
+        record = json.loads((out / "runs" / r["run_id"] / "failed.json").read_text())
+        assert "Traceback" in record["traceback"]
+    done = [r for r in rows.values() if r["status"] == "done"]
+    assert len(done) == 4
+    for r in done:     # the table carries the run's own metrics.json
+        metrics = json.loads((out / "runs" / r["run_id"] / "metrics.json").read_text())
+        assert r["method"] == metrics["method"]
+        assert float(r["t_s"]) == metrics["t_s"]
+        assert r["stopped"] == "max_macro_steps"
+        assert int(r["seed"]) == metrics["seed"]
+
+
+def test_parquet_matches_csv(swept):
+    _, out, _ = swept
+    by_csv = {r["run_id"]: r for r in _csv_rows(out)}
+    by_parquet = {r["run_id"]: r for r in read_table(out)}
+    assert by_csv.keys() == by_parquet.keys()
+    for rid, row in by_parquet.items():
+        for key, value in row.items():
+            text = by_csv[rid][key]
+            if value is None:
+                assert text == ""
+            elif isinstance(value, bool):
+                assert text == str(value)
+            elif isinstance(value, float):
+                assert (math.isnan(value) and text.lower() == "nan") or float(text) == value
+            else:
+                assert str(value) == text
+
+
+def test_second_invocation_skips_finished_runs_and_retries_failed(swept):
+    spec, out, _ = swept
+    stamps = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("runs/*/metrics.json")}
+    failed_stamp = (out / "runs" / "uav_lab-fc-n4-s0" / "failed.json").stat().st_mtime_ns
+    assert main(["sweep", str(spec), "--out", str(out), "--quiet"]) == 3
+    again = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("runs/*/metrics.json")}
+    assert again == stamps                                  # nothing finished was redone
+    assert (out / "runs" / "uav_lab-fc-n4-s0" / "failed.json").stat().st_mtime_ns \
+        > failed_stamp                                      # the failed runs were retried
+    assert len(_csv_rows(out)) == 6
+
+
+def test_existing_scheduler(tmp_path):
+    from dask.distributed import LocalCluster
+
+    spec = tmp_path / "one.toml"
+    spec.write_text(SWEEP.replace('methods = ["crover", "pc", "fc"]', 'methods = ["pc"]')
+                    .replace("seeds = [0, 1]", "seeds = [3]"))
+    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=":0") as cluster:
+        status = main(["sweep", str(spec), "--out", str(tmp_path / "o"), "--quiet",
+                       "--scheduler", cluster.scheduler_address])
+    assert status == 0
+    (row,) = _csv_rows(tmp_path / "o")
+    assert row["run_id"] == "uav_lab-pc-n4-s3" and row["status"] == "done"
+
+
+@pytest.mark.parametrize("text, field", [
+    ('[grid]\nscenarios = ["uav_lab"]\nmethods = ["magic"]\n', "grid.methods"),
+    ('[grid]\nrobots = [4]\n', "grid.scenarios"),
+    ('[grid]\nscenarios = ["no_such_map"]\n', "no_such_map"),
+    ('[grid]\nscenarios = ["uav_lab"]\nrobots = ["many"]\n', "grid.robots"),
+    ('[grid]\nscenarios = ["uav_lab"]\n[run]\nmax_time = -1\n', "run.max_time"),
+    ('grid = [', "toml"),
+])
+def test_bad_sweep_files_are_refused(tmp_path, capsys, text, field):
+    spec = tmp_path / "bad.toml"
+    spec.write_text(text)
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and field in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_missing_sweep_file(tmp_path, capsys):
+    assert main(["sweep", str(tmp_path / "none.toml")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_load_sweep_run_ids_are_unique(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text('[grid]\nscenarios = ["uav_lab"]\nrobots = [4, 5]\nalpha = [0.05, 0.3]\n'
+                    'kappa = [0, 5]\nseeds = [0, 1]\nmethods = ["crover", "kappa0"]\n')
+    sweep = load_sweep(spec)
+    ids = [r.run_id for r in sweep.runs]
+    assert len(ids) == 32 == len(set(ids))

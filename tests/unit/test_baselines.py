@@ -1,0 +1,169 @@
+"""The baselines of crover_opt.baselines against independent references."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.optimize import linprog
+from scipy.stats import norm
+
+from crover_opt.baselines import METHODS, guidance_for
+from crover_opt.baselines.cc_adoc import ELASTIC_PENALTY, CCADOCPlanner
+from crover_opt.baselines.pc import TargetPointGuidance, circle_cover, circle_polygons
+from crover_opt.macro.estimation import initial_gmm
+from crover_opt.micro.models import model_for_robot
+from crover_opt.scenario import load_scenario
+from crover_opt.sim.loop import LoopConfig
+
+
+@pytest.fixture(scope="module")
+def scenario1():
+    return load_scenario("scenario1", robots=25)
+
+
+@pytest.fixture(scope="module")
+def cc_planner(scenario1):
+    return CCADOCPlanner(scenario1)
+
+
+def _reference_lp(problem, planner):
+    """CC-ADOC's LP written again from the problem's data, for HiGHS (scipy.linprog)."""
+    flows = problem.flows
+    m = sp.vstack(flows.weight_maps).toarray()
+    cost = (flows.cost - flows.cost.min()) / (flows.cost.max() - flows.cost.min())
+    n_o = problem.n_obstacles
+    sizes = problem.layer_sizes
+    occupancy, chance = [], np.zeros((problem.n_rows, m.shape[0]))
+    col = 0
+    for p, size in enumerate(sizes):
+        mu = problem.risk_means[p * n_o:(p + 1) * n_o, :size]
+        s = problem.risk_stds[p * n_o:(p + 1) * n_o, :size]
+        occupancy.append(norm.sf(0.0, loc=mu, scale=s).sum(axis=0))     # P(-sd > 0)
+        chance[p * n_o:(p + 1) * n_o, col:col + size] = norm.sf(problem.epsilon, loc=mu,
+                                                                scale=s)
+        col += size
+    c = np.concatenate([cost + planner.occupancy_penalty * (np.concatenate(occupancy) @ m),
+                        np.full(problem.n_rows, ELASTIC_PENALTY)])
+    a_eq, b_eq = flows.marginal_constraints()
+    n_f, n_r = flows.n_flows, problem.n_rows
+    a_eq = np.hstack([a_eq.toarray(), np.zeros((a_eq.shape[0], n_r))])
+    a_ub = np.vstack([np.hstack([chance @ m, -np.eye(n_r)]),
+                      np.hstack([m, np.zeros((m.shape[0], n_r))])])
+    b_ub = np.concatenate([np.full(n_r, problem.alpha),
+                           np.full(m.shape[0], problem.density_bound)])
+    res = linprog(c, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq, bounds=(0, None),
+                  method="highs")
+    assert res.status == 0
+    return res.fun, c[:n_f], chance @ m
+
+
+def test_cc_adoc_lp_agrees_with_highs(scenario1, cc_planner):
+    state = initial_gmm(scenario1.start_positions, seed=0)
+    for _ in range(3):   # a few states along the plan
+        problem, result = cc_planner.plan(state)
+        best, cost, chance_rows = _reference_lp(problem, cc_planner)
+        ours = float(cost @ result.flows)
+        assert ours == pytest.approx(best, rel=1e-6, abs=1e-8)
+        # The chance constraints hold at the answer (no relaxation was needed here).
+        assert result.status == "converged"
+        assert np.all(chance_rows @ result.flows <= problem.alpha + 1e-7)
+        assert problem.horizon == 1
+        state = cc_planner.next_state(result)
+
+
+def test_cc_adoc_uses_round_gcs(cc_planner):
+    cov = cc_planner.gcs.covariances
+    assert cc_planner.gcs.kappa == 0.0
+    # kappa = 0: the GCs minimise CVaR only, no dispersion bonus -- compare with kappa 5
+    from crover_opt.macro.planner import MacroPlanner
+
+    risk_aware = MacroPlanner(cc_planner.scenario).gcs.covariances
+    assert not np.allclose(cov, risk_aware)
+
+
+def test_circle_cover_contains_every_obstacle(scenario1):
+    rng = np.random.default_rng(0)
+    for cell in (None, 5.0):
+        circles = circle_cover(scenario1.convex_obstacles, cell)
+        centres = np.array([c for c, _ in circles])
+        radii = np.array([r for _, r in circles])
+        for poly in scenario1.convex_obstacles:
+            x0, y0, x1, y1 = poly.to_shapely().bounds
+            pts = rng.uniform([x0, y0], [x1, y1], size=(2000, 2))
+            pts = pts[poly.contains(pts)]
+            d = np.linalg.norm(pts[:, None, :] - centres[None], axis=2)
+            assert np.all((d <= radii[None] + 1e-9).any(axis=1))
+        # each polygon stands for its circle from outside: the circle's points are inside
+        for (c, r), poly in zip(circles, circle_polygons(circles), strict=True):
+            ang = np.linspace(0, 2 * np.pi, 97)
+            ring = c + 0.999 * r * np.c_[np.cos(ang), np.sin(ang)]
+            assert np.all(poly.contains(ring))
+
+
+def test_pc_assignment_is_a_minimum_matching():
+    sc = load_scenario("uav_lab", robots=6)
+    model = model_for_robot(sc.swarm.robot, dt=sc.controller.dt)
+    g = TargetPointGuidance(sc, model)
+    start = sc.start_positions
+    g.start(start)
+    targets = g.targets
+    ours = np.linalg.norm(start - targets, axis=1).sum()
+    brute = min(np.linalg.norm(start - targets[list(perm)], axis=1).sum()
+                for perm in itertools.permutations(range(len(start))))
+    assert ours == pytest.approx(brute, abs=1e-12)
+
+
+def test_pc_waypoints_head_straight_for_the_target():
+    sc = load_scenario("uav_lab", robots=4)
+    model = model_for_robot(sc.swarm.robot, dt=sc.controller.dt)
+    g = TargetPointGuidance(sc, model)
+    g.start(sc.start_positions)
+    step = g.step(sc.start_positions, 0)
+    w = step.waypoints
+    assert np.allclose(w[0], sc.start_positions)
+    moves = np.linalg.norm(np.diff(w, axis=0), axis=2)
+    assert np.all(moves <= 0.9 * model.v_max * step.period + 1e-12)
+    gap = g.targets - sc.start_positions
+    for i in range(4):   # collinear with start and target, never past the target
+        rel = w[:, i] - sc.start_positions[i]
+        cross = rel[:, 0] * gap[i, 1] - rel[:, 1] * gap[i, 0]
+        assert np.allclose(cross, 0.0, atol=1e-9)
+        assert np.all(np.linalg.norm(rel, axis=1) <= np.linalg.norm(gap[i]) + 1e-12)
+
+
+def test_guidance_for_every_method_and_refusals():
+    sc = load_scenario("uav_lab", robots=4)
+    model = model_for_robot(sc.swarm.robot, dt=sc.controller.dt)
+    names = {m: guidance_for(m, sc, model, LoopConfig()).name for m in METHODS}
+    assert names == {m: m for m in METHODS}
+    assert guidance_for("kappa0", sc, model, LoopConfig()).kappa == 0.0
+    with pytest.raises(NotImplementedError, match="FC"):
+        guidance_for("fc", sc, model, LoopConfig())
+    with pytest.raises(ValueError, match="unknown method"):
+        guidance_for("nope", sc, model, LoopConfig())
+
+
+def test_cli_method_not_implemented_writes_nothing(tmp_path, capsys):
+    from crover_opt.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "uav_lab", "--method", "tube", "--out", str(out), "--quiet"]) == 1
+    assert "not implemented" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_cli_pc_run_writes_the_contract(tmp_path):
+    import json
+
+    from crover_opt.cli import main
+
+    out = tmp_path / "pc"
+    status = main(["run", "uav_lab", "--robots", "4", "--method", "pc", "--out", str(out),
+                   "--quiet", "--max-time", "3"])
+    assert status == 3                      # the time bound: a partial run
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["method"] == "pc" and metrics["stopped"] == "max_time"
+    assert metrics["t_p_s"] < 0.1           # no macroscopic layer
