@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 PYTEST := $(PY) -m pytest
 
-.PHONY: run test test-slow bench lint clean
+.PHONY: run test test-slow bench lint reproduce clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -25,6 +25,9 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(PYTEST) -q tests/benchmarks --benchmark-only --benchmark-columns=min,median,mean,max,rounds -p no:cacheprovider
+
+reproduce: $(STAMP)
+	$(VENV)/bin/crover reproduce --progress
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check crover_opt tests
