@@ -97,7 +97,7 @@ class ExactDMPC:
         opti.subject_to(ca.vec(s_obs) >= 0)
         cost += cfg.slack_weight * (ca.sum1(s_orca) + ca.sum1(ca.vec(s_obs)))
         opti.minimize(cost)
-        opti.solver("ipopt", {"print_time": False, "error_on_fail": False},
+        opti.solver("ipopt", {"print_time": False, "error_on_fail": False, "expand": True},
                     {"print_level": 0, "sb": "yes", "max_iter": cfg.max_iter,
                      "tol": 1e-6, "warm_start_init_point": "yes"})
         self._fn = opti.to_function(
