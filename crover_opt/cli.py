@@ -102,6 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
     repro = sub.add_parser("reproduce", help="regenerate the paper's tables and figures")
     repro.add_argument("--quick", action="store_true")
     repro.add_argument("--out", type=Path, default=Path("results"), metavar="DIR")
+    repro.add_argument("--tables-only", action="store_true",
+                       help="run nothing: tables and figures from the runs already in DIR")
     repro.add_argument("--quiet", action="store_true", help="no progress bar")
     repro.add_argument("--progress", action="store_true",
                        help="a progress bar even when stderr is not a terminal")
@@ -261,7 +263,7 @@ def _cmd_reproduce(args) -> int:
     profile = QUICK if args.quick else FULL
     command = "crover reproduce" + (" --quick" if args.quick else "") + \
         (f" --out {args.out}" if str(args.out) != "results" else "")
-    written = reproduce(args.out, profile, command=command,
+    written = reproduce(args.out, profile, command=command, run_missing=not args.tables_only,
                         progress=not args.quiet and sys.stderr.isatty() or args.progress)
     print(f"reproduce ({profile.name}): tables and figures in {args.out}/ "
           f"(claims: {written['readme']})")

@@ -91,15 +91,19 @@ def planned_runs(profile: Profile) -> list[RunSpec]:
 
 
 def reproduce(out, profile: Profile = QUICK, *, progress: bool = True, client=None,
-              command: str = "crover reproduce") -> dict:
-    """Run what is missing, then write every table and figure into ``out``."""
+              command: str = "crover reproduce", run_missing: bool = True) -> dict:
+    """Run what is missing, then write every table and figure into ``out``.
+
+    ``run_missing`` False: only the runs already on disk are used; the others appear as
+    "not run" in the tables and their claims are left out.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     runs = planned_runs(profile)
     rows = run_sweep(SweepSpec(f"reproduce-{profile.name}", tuple(runs),
                                workers=profile.workers), out / "sweep", progress=progress,
-                     client=client)
+                     client=client, run_missing=run_missing)
     by_id = {r["run_id"]: r for r in rows}
     ctx = _Context(out, profile, by_id)
     written = {}
@@ -472,7 +476,7 @@ class _Context:
         axes[0].set_ylabel("objective (9a) (dashed: Ipopt's best)")
         axes[1].axhline(sc.planner.epsilon, color="k", linewidth=0.8)
         axes[1].set_xlabel("OptiGMM iteration")
-        axes[1].set_ylabel("max violation of exact CVaR (m)")
+        axes[1].set_ylabel("max exact CVaR over obstacles (m); line: epsilon")
         axes[2].set_xlabel("OptiGMM iteration")
         axes[2].set_ylabel("|J - J_ipopt| / max(1, |J_ipopt|)")
         for ax in axes:
@@ -484,7 +488,7 @@ class _Context:
         _save_atomically(fig, path, dpi=100)
         plt.close(fig)
         tables = _write_table(self.out, "fig_convergence", "OptiGMM iterations against Ipopt",
-                              ["macro step", "iteration", "objective", "max CVaR violation",
+                              ["macro step", "iteration", "objective", "max exact CVaR (m)",
                                "Ipopt best objective", "relative gap"], rows)
         worst = max(g[1] for g in gaps) if gaps else float("nan")
         self.claims.append((
@@ -517,6 +521,7 @@ class _Context:
             "cpus": os.cpu_count(),
             "versions": {p: version(p) for p in ("drake", "casadi", "numpy", "scipy", "dask")},
             "runs": len(self.rows),
+            "planned_runs": len(planned_runs(self.profile)),
             "failed_runs": sorted(r for r, v in self.rows.items() if v.get("status") != "done"),
         }
         atomic_write_json(self.out / "provenance.json", self.meta)
@@ -530,8 +535,9 @@ class _Context:
             "",
             f"Made by `{m['command']}` ({m['profile']} profile) on {m['date']} at commit "
             f"`{m['commit']}`, {m['cpus']} CPUs, {m['seconds']:.0f} s in all "
-            f"({m['runs']} runs, {len(m['failed_runs'])} of which raised). Regenerate with the "
-            "same command; finished runs in `sweep/runs/` are reused.",
+            f"({m['runs']} of the {m['planned_runs']} planned runs on disk, "
+            f"{len(m['failed_runs'])} of which raised). Regenerate with the same command; "
+            "finished runs in `sweep/runs/` are reused.",
             "",
             "## The paper's claims on these runs",
             "",

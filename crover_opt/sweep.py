@@ -261,11 +261,12 @@ def read_table(out) -> list[dict]:
 
 
 def run_sweep(sweep: SweepSpec, out, *, scheduler: str | None = None, progress: bool = True,
-              client=None) -> list[dict]:
+              client=None, run_missing: bool = True) -> list[dict]:
     """Run every run of ``sweep`` not yet finished in ``out``; returns all the rows.
 
     ``client``: an existing ``dask.distributed.Client``; otherwise one is made for
     ``scheduler`` (an address) or for a LocalCluster of ``sweep.workers`` processes.
+    ``run_missing`` False: run nothing, only gather the table of what is on disk.
     """
     from .sim.record import atomic_write_json
 
@@ -282,7 +283,7 @@ def run_sweep(sweep: SweepSpec, out, *, scheduler: str | None = None, progress: 
             rows[spec.run_id] = row
         else:
             todo.append(spec)
-    if todo:
+    if todo and run_missing:
         own = client is None
         cluster = None
         if own:

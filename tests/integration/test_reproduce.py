@@ -75,7 +75,7 @@ def test_convergence_data_is_monotone_and_feasible(quick):
     # OptiGMM's iterates never increase the objective (section VI-C) and stay feasible
     assert all(b <= a + 1e-9 * max(1.0, abs(a)) for a, b in zip(objective, objective[1:],
                                                                   strict=False))
-    assert all(float(r["max CVaR violation"]) == 0.0 for r in rows)
+    assert all(float(r["max exact CVaR (m)"]) <= 0.0 for r in rows)   # epsilon = 0
 
 
 def test_second_reproduce_reuses_the_runs(quick):
