@@ -365,7 +365,7 @@ class _Context:
 
             g = GaussianMixture(np.full(len(gcs.means), 1.0 / len(gcs.means)), gcs.means,
                                 gcs.covariances)
-            draw_gmm(ax, g, color="tab:blue", n_std=1.18, alpha=0.9)   # 50 % contours
+            draw_gmm(ax, g, color="tab:blue", n_std=1.18, alpha=0.9, fill=False)  # 50 % contours
             ax.scatter(gcs.means[:, 0], gcs.means[:, 1], s=6, color="tab:orange", zorder=4)
             x0, x1, y0, y1 = sc.workspace.bounds
             ax.set_xlim(x0, x1)

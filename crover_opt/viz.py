@@ -27,8 +27,9 @@ def draw_obstacles(ax, obstacles, *, show_pieces: bool = False) -> None:
 
 
 def draw_gmm(ax, gmm, *, color: str = "tab:blue", n_std: float = 2.0, alpha: float = 0.25,
-             min_weight: float = 1e-3) -> None:
-    """Ellipses at ``n_std`` standard deviations, opacity growing with the weight."""
+             min_weight: float = 1e-3, fill: bool = True) -> None:
+    """Ellipses at ``n_std`` standard deviations, opacity growing with the weight
+    (``fill`` False: outlines only, e.g. for a whole GC set)."""
     wmax = float(np.max(gmm.weights))
     for w, mean, cov in zip(gmm.weights, gmm.means, gmm.covariances, strict=True):
         if w < min_weight:
@@ -36,8 +37,10 @@ def draw_gmm(ax, gmm, *, color: str = "tab:blue", n_std: float = 2.0, alpha: flo
         vals, vecs = np.linalg.eigh(cov)
         angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
         width, height = 2 * n_std * np.sqrt(vals[::-1])
-        ax.add_patch(Ellipse(mean, width, height, angle=angle, facecolor=color,
-                             edgecolor=color, alpha=alpha * (0.3 + 0.7 * w / wmax), zorder=1))
+        ax.add_patch(Ellipse(mean, width, height, angle=angle,
+                             facecolor=color if fill else "none", edgecolor=color,
+                             linewidth=1.0 if fill else 0.5,
+                             alpha=alpha * (0.3 + 0.7 * w / wmax), zorder=1))
 
 
 def draw_scenario(ax, scenario, *, show_start: bool = True) -> None:
@@ -133,7 +136,8 @@ def draw_run(ax, scenario, positions, plans, *, metrics=None, snapshots: int = 4
         title = f"{scenario.name}: {n} robots"
     if metrics:
         dij, dio = metrics.get("min_dij_m"), metrics.get("min_dio_m")
-        title += (f", {metrics['stopped']} at {metrics['sim_time_s']:.0f} s, "
+        title += "\n" + (
+                  f"{metrics['stopped']} at {metrics['sim_time_s']:.0f} s, "
                   f"reached {100 * metrics['reached_fraction']:.0f}%"
                   + (f", min d_ij {dij:.2f} m" if dij is not None else "")
                   + (f", min d_io {dio:.2f} m" if dio is not None else ""))
