@@ -381,6 +381,8 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
 
     t_p = t_c = t_est = 0.0
     t0 = time.perf_counter()
+    import sklearn.mixture  # noqa: F401  (EM's import is set-up, not planning time)
+
     if guidance is None:
         planner = planner or MacroPlanner(scenario, kappa=kappa)     # line 1 (cached)
         guidance = GMMGuidance(scenario, planner, model, cfg)
