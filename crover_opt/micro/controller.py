@@ -44,6 +44,12 @@ class ControlConfig:
     max_neighbours: int = 10        # RVO2's maxNeighbors
     safety_margin: float = 0.1      # radius inflation of both collision constraints (fraction)
     dmpc: DMPCConfig = field(default_factory=DMPCConfig)
+    # Ackermann recovery: a car that has barely moved for ``stuck_after`` seconds while its
+    # reference is ahead backs up for ``reverse_for`` seconds, wheels turned so that its nose
+    # swings toward the reference (the move still passes the safety filter).
+    recovery: bool = True
+    stuck_after: float = 3.0
+    reverse_for: float = 2.5
 
 
 @dataclass
@@ -53,6 +59,7 @@ class StepReport:
     failures: int = 0          # robots whose rows admitted no move (least violation taken)
     inaccurate: int = 0        # fast DMPC answers beyond the residual tolerance (filtered)
     filtered: int = 0          # speeds the first-move filter changed
+    recoveries: int = 0        # Ackermann cars that started a reversing manoeuvre
     times: dict = field(default_factory=lambda: dict.fromkeys(
         ("neighbours", "orca", "polytopes", "dmpc", "filter"), 0.0))
 
@@ -88,6 +95,9 @@ class SwarmController:
             self._fast = FastDMPC(model, n_robots, cfg.dmpc, brake_residual=np.inf)
         else:
             self._exact = [ExactDMPC(model, cfg.dmpc) for _ in range(n_robots)]
+        self._still = np.zeros(n_robots)         # seconds each car has barely moved
+        self._reverse = np.zeros(n_robots)       # seconds of reversing left
+        self._last_p: np.ndarray | None = None
 
     @property
     def horizon(self) -> int:
@@ -156,6 +166,8 @@ class SwarmController:
             failed |= empty
             report.filtered = int(changed.sum())
         elif self.model.name == "ackermann":
+            if self.cfg.recovery:
+                report.recoveries = self._recover(x, u, references, active)
             close = neighbour_pairs(p, self.contact_reach)
             u, changed, empty = filter_by_speed_scaling(
                 x, u, self.model, radius=self.safe_radius,
@@ -170,6 +182,43 @@ class SwarmController:
         report.times.update(neighbours=t1 - t0, orca=t2 - t1, polytopes=t3 - t2, dmpc=t4 - t3,
                             filter=t5 - t4)
         return u, report
+
+
+    def _recover(self, x, u, references, active) -> int:
+        """Ackermann cars stuck in front of a wall or a corner back up (in place, on ``u``).
+
+        A car is stuck when it moved less than 20 % of a top-speed step while its first
+        reference point is more than a radius away, for ``stuck_after`` seconds in a row.
+        It then reverses at 60 % of the top speed for ``reverse_for`` seconds, steering
+        toward ``-sign(e) * steering_max`` where ``e`` is the heading error to the reference
+        (backing up with the wheels turned away swings the nose toward it).  Returns the
+        number of cars that start reversing now.
+        """
+        m, dt = self.model, self.model.dt
+        p = x[:, :2]
+        if self._last_p is None:
+            self._last_p = p.copy()
+        moved = np.linalg.norm(p - self._last_p, axis=1)
+        self._last_p = p.copy()
+        ahead = references[:, 0] - p
+        wants = np.linalg.norm(ahead, axis=1) > m.radius
+        if active is not None:
+            wants &= np.asarray(active, dtype=bool)
+        barely = (moved < 0.2 * m.v_max * dt) & wants & (self._reverse <= 0)
+        self._still = np.where(barely, self._still + dt, 0.0)
+        start = self._still >= self.cfg.stuck_after
+        self._reverse[start] = self.cfg.reverse_for
+        self._still[start] = 0.0
+        backing = self._reverse > 0
+        if np.any(backing):
+            err = np.arctan2(ahead[backing, 1], ahead[backing, 0]) - x[backing, 2]
+            err = (err + np.pi) % (2 * np.pi) - np.pi
+            target = -np.sign(err) * m.params["steering_max"]
+            rate_max = m.params["steering_rate_max"]
+            u[backing, 0] = -0.6 * m.v_max
+            u[backing, 1] = np.clip((target - x[backing, 3]) / dt, -rate_max, rate_max)
+            self._reverse[backing] -= dt
+        return int(start.sum())
 
 
 def _with_voronoi_rows(walls, p, pairs, radius):

@@ -52,6 +52,8 @@ def neighbour_pairs(positions: np.ndarray, radius: float, max_neighbours: int | 
     if max_neighbours is not None:
         k = min(max_neighbours + 1, len(positions))
         dist, idx = cKDTree(positions).query(positions, k=k, distance_upper_bound=radius)
+        # k = 1 (a single robot) gives 1-D answers
+        dist, idx = dist.reshape(len(positions), k), idx.reshape(len(positions), k)
         i = np.repeat(np.arange(len(positions)), k).reshape(len(positions), k)
         keep = np.isfinite(dist) & (idx != i)
         return i[keep], idx[keep]

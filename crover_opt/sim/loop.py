@@ -122,6 +122,7 @@ class RunResult:
     qp_inaccurate: int = 0             # fast DMPC answers beyond tolerance (then filtered)
     t_est_s: float = 0.0               # the EM and EstGMM part of t_p
     filtered: int = 0                  # robot-steps whose speed the safety filter changed
+    recoveries: int = 0                # reversing manoeuvres of stuck Ackermann cars
     metrics: dict = field(default_factory=dict)
 
     @property
@@ -406,7 +407,7 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
     failures = 0
     control_times = dict.fromkeys(("apf", "neighbours", "orca", "polytopes", "dmpc", "filter"),
                                   0.0)
-    inaccurate = filtered = 0
+    inaccurate = filtered = recoveries = 0
     control_steps = 0
     stopped = None
     macro_steps = 0
@@ -446,6 +447,7 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
                     failures += report.failures
                     inaccurate += report.inaccurate
                     filtered += report.filtered
+                    recoveries += report.recoveries
                     if faults.solver_failure_rate > 0:
                         injected = moving & (fail_rng.random(n) < faults.solver_failure_rate)
                         u[injected] = model.hover_input()
@@ -492,7 +494,7 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, planner=None,
         t_s=time.perf_counter() - wall0, t_p_s=t_p, t_c_s=t_c, solver_failures=failures,
         plans=plans, stuck=stuck, outliers=outliers, control_times=control_times,
         control_steps=control_steps, qp_inaccurate=inaccurate, t_est_s=t_est,
-        filtered=filtered)
+        filtered=filtered, recoveries=recoveries)
     run.metrics = run_metrics(run, setup_s=setup_s, kappa=guidance.kappa
                               if guidance.kappa is not None else kappa,
                               method=getattr(guidance, "name", "crover"))
@@ -531,6 +533,7 @@ def run_metrics(run: RunResult, *, setup_s: float = 0.0, kappa=None,
         "solver_failures": int(run.solver_failures),
         "qp_inaccurate": int(run.qp_inaccurate),
         "filtered_moves": int(run.filtered),
+        "recoveries": int(run.recoveries),
         "stuck_robots": int(run.stuck.sum()),
         "estgmm_outliers_max": int(max(run.outliers, default=0)),
         "estgmm_outliers_last": int(run.outliers[-1]) if run.outliers else 0,

@@ -36,10 +36,7 @@ def test_paper_scenarios_arrive_without_contact(tmp_path, name, robots):
 
 
 @pytest.mark.parametrize("name", [
-    "ddr_lab", "uav_lab",
-    pytest.param("agv_lab", marks=pytest.mark.xfail(
-        strict=True, reason="known: Ackermann cars that end up facing an obstacle corner "
-        "stay there (no reversing manoeuvre); 7 of 10 arrive, without contact")),
+    "ddr_lab", "uav_lab", "agv_lab",
 ])
 def test_lab_scenarios_with_their_robot_models(tmp_path, name):
     status, m = _run(tmp_path, name)

@@ -60,3 +60,46 @@ def test_antipodal_exchange_without_contact(n_robots, circle_radius, steps):
     # Measured: all of 2 and 4 arrive; of 100, 49 % within 60 s (a jam remains at the
     # centre: the controller keeps robots apart but does not untangle a dense crossing).
     assert arrived >= (0.45 if n_robots == 100 else 1.0)
+
+
+def _car_facing_wall(recovery: bool, behind_wall: bool = False):
+    from crover_opt.geometry import Polygon
+    from crover_opt.micro.controller import ControlConfig
+
+    model = model_for_robot(load_robot("ackermann"), dt=0.1)
+    walls = [Polygon.from_vertices([[0.3, -2], [1.0, -2], [1.0, 2], [0.3, 2]])]
+    if behind_wall:
+        walls.append(Polygon.from_vertices([[-0.6, -2], [-0.3, -2], [-0.3, 2], [-0.6, 2]]))
+    ctl = SwarmController(model, 1, walls, config=ControlConfig(recovery=recovery))
+    x = np.array([[0.0, 0.0, 0.0, 0.0]])             # facing +x, the wall 0.3 m ahead
+    ref = np.tile([[1.5, 0.4]], (1, ctl.horizon, 1))  # a target beyond the wall, up-left
+    return model, ctl, x, ref
+
+
+def test_stuck_car_backs_up_with_wheels_turned_away():
+    model, ctl, x, ref = _car_facing_wall(recovery=True)
+    started, inputs = [], []
+    for _ in range(40):
+        u, report = ctl.step(x, np.zeros((1, 2)), ref)   # the car is held where it is
+        started.append(report.recoveries)
+        inputs.append(u[0].copy())
+    assert sum(started) == 1
+    k = started.index(1)
+    assert abs(k + 1 - ctl.cfg.stuck_after / model.dt) <= 1   # after stuck_after seconds
+    u = inputs[k][None]
+    assert u[0, 0] < 0                                   # reversing
+    # the reference lies to the left (heading error > 0): backing up, the wheels turn right
+    assert u[0, 1] < 0
+
+
+def test_no_recovery_when_disabled_and_reversing_stays_safe():
+    model, ctl, x, ref = _car_facing_wall(recovery=False)
+    for _ in range(40):
+        u, report = ctl.step(x, np.zeros((1, 2)), ref)
+        assert report.recoveries == 0
+    # with a wall right behind, the filter lets no reverse move through it
+    model, ctl, x, ref = _car_facing_wall(recovery=True, behind_wall=True)
+    for _ in range(80):
+        u, _ = ctl.step(x, np.zeros((1, 2)), ref)
+        x = np.asarray(model.step(x[0], u[0])).T
+        assert -0.3 + model.radius <= x[0, 0] <= 0.3 - model.radius + 1e-9
