@@ -28,7 +28,6 @@ import io
 import json
 import math
 import platform
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -501,17 +500,15 @@ class _Context:
 
     # -- provenance and README --------------------------------------------------------------
     def provenance(self, command: str, seconds: float) -> None:
+        import os
         from importlib.metadata import version
 
         from .sim.record import atomic_write_json
+        from .sweep import source_commit
 
-        try:
-            commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True,
-                                    text=True, check=False,
-                                    cwd=Path(__file__).parent).stdout.strip() or None
-        except OSError:
-            commit = None
-        import os
+        commit = source_commit()
+        run_commits = sorted({str(v.get("git_commit")) for v in self.rows.values()
+                              if v.get("git_commit")})
 
         self.meta = {
             "command": command, "profile": self.profile.name,
@@ -520,6 +517,10 @@ class _Context:
             "python": sys.version.split()[0], "machine": platform.platform(),
             "cpus": os.cpu_count(),
             "versions": {p: version(p) for p in ("drake", "casadi", "numpy", "scipy", "dask")},
+            "run_commits": run_commits,
+            "runs_without_commit": sorted(r for r, v in self.rows.items()
+                                          if v.get("status") == "done"
+                                          and not v.get("git_commit")),
             "runs": len(self.rows),
             "planned_runs": len(planned_runs(self.profile)),
             "failed_runs": sorted(r for r, v in self.rows.items() if v.get("status") != "done"),

@@ -177,6 +177,7 @@ def run_one(spec: RunSpec, out_dir: str) -> dict:
         config = LoopConfig(max_time=spec.max_time, max_wall_time=spec.max_wall_time,
                             max_macro_steps=spec.max_macro_steps)
         run = run_method(scenario, spec.method, config)
+        run.metrics["git_commit"] = source_commit()
         write_run(run, out, picture=spec.picture)
         (out / "failed.json").unlink(missing_ok=True)
         return _row(spec, "done", "", run.metrics)
@@ -187,6 +188,18 @@ def run_one(spec: RunSpec, out_dir: str) -> dict:
         atomic_write_json(out / "failed.json", {**row, "status": "failed", "error": message,
                                                 "traceback": traceback.format_exc()})
         return {**row, "status": "failed", "error": message}
+
+
+def source_commit() -> str | None:
+    """The git commit of the package's source tree (None outside a git checkout)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             check=False, cwd=Path(__file__).parent, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
 
 
 def _spec_row(spec: RunSpec) -> dict:
