@@ -43,8 +43,17 @@ def test_usage_error_exit_2():
     assert proc.stderr.startswith("error: ") and len(proc.stderr.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("command", [["reproduce", "--quick"]])
-def test_unimplemented_commands_say_so(command, tmp_path):
-    proc = run(*command, cwd=tmp_path)
+@pytest.mark.parametrize("method", ["fc", "tube"])
+def test_unimplemented_methods_say_so(method, tmp_path):
+    proc = run("run", "uav_lab", "--method", method, "--out", str(tmp_path / "o"), cwd=tmp_path)
     assert proc.returncode == 1
-    assert "not implemented yet" in proc.stderr
+    assert "not implemented yet" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_sweep_refuses_a_bad_grid(tmp_path):
+    (tmp_path / "bad.toml").write_text('[grid]\nscenarios = ["uav_lab"]\nseeds = [-1]\n')
+    proc = run("sweep", "bad.toml", "--out", "o", cwd=tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("error: ") and len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
