@@ -344,6 +344,11 @@ def _execute(client, todo, out: Path, rows: dict, progress: bool) -> None:
     except KeyboardInterrupt:
         for future in futures:
             future.cancel()
+        for spec in futures.values():   # finished on a worker, not yet reported back
+            if spec.run_id not in rows:
+                row = finished_row(spec, out / "runs" / spec.run_id)
+                if row is not None:
+                    rows[spec.run_id] = row
         write_table(list(rows.values()), out)
         raise
     finally:

@@ -135,3 +135,34 @@ def test_load_sweep_run_ids_are_unique(tmp_path):
     sweep = load_sweep(spec)
     ids = [r.run_id for r in sweep.runs]
     assert len(ids) == 32 == len(set(ids))
+
+
+def test_interrupted_sweep_keeps_finished_runs_and_resumes(tmp_path):
+    """A real SIGINT in the middle of a sweep: the finished runs and a consistent table stay,
+    no temporary files are left, and the next invocation runs only what is missing."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    spec = tmp_path / "long.toml"
+    spec.write_text('[grid]\nscenarios = ["uav_lab"]\nrobots = [4]\nmethods = ["pc"]\n'
+                    'seeds = [0, 1, 2, 3, 4, 5]\n[run]\nmax_time = 20\npictures = false\n'
+                    '[cluster]\nworkers = 1\n')
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "crover_opt.cli", "sweep", str(spec),
+                             "--out", str(out), "--quiet"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 240
+    while time.time() < deadline and not list(out.glob("runs/*/metrics.json")):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr[-2000:]
+    finished = {p.parent.name for p in out.glob("runs/*/metrics.json")}
+    assert 1 <= len(finished) < 6
+    table = {r["run_id"] for r in _csv_rows(out)}
+    assert finished <= table
+    assert not list(out.rglob(".*.tmp"))
+    assert main(["sweep", str(spec), "--out", str(out), "--quiet"]) == 0
+    assert len(_csv_rows(out)) == 6
