@@ -262,6 +262,7 @@ def _cmd_reproduce(args) -> int:
 
     profile = QUICK if args.quick else FULL
     command = "crover reproduce" + (" --quick" if args.quick else "") + \
+        (" --tables-only" if args.tables_only else "") + \
         (f" --out {args.out}" if str(args.out) != "results" else "")
     written = reproduce(args.out, profile, command=command, run_missing=not args.tables_only,
                         progress=not args.quiet and sys.stderr.isatty() or args.progress)
