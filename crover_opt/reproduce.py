@@ -392,11 +392,18 @@ class _Context:
         tables = _write_table(self.out, "table4_kappa",
                               f"Table IV analog: narrow_passages, {n} robots", cols, rows)
         if verdicts:
-            positive_ok = all(verdicts[k] for k in KAPPAS if k > 0)
+            positive = [k for k in KAPPAS if k > 0]
+            good = [k for k in positive if verdicts[k]]
+            if verdicts[0.0]:
+                verdict = "does not hold (kappa = 0 succeeds too)"
+            elif len(good) == len(positive):
+                verdict = "holds"
+            elif good:
+                verdict = "partly: " + ", ".join(f"kappa {k:g}" for k in good) + " succeeds"
+            else:
+                verdict = "does not hold"
             self.claims.append((
-                "kappa > 0 succeeds where kappa = 0 struggles",
-                "holds" if positive_ok and not verdicts[0.0] else
-                ("partly: every kappa succeeds" if positive_ok else "does not hold"),
+                "kappa > 0 succeeds where kappa = 0 struggles", verdict,
                 "; ".join(f"kappa {k:g}: " + ("success" if verdicts[k] else "failed")
                           for k in KAPPAS)))
         return {"table4": tables, "fig8": path}
