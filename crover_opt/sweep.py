@@ -316,6 +316,16 @@ def run_sweep(sweep: SweepSpec, out, *, scheduler: str | None = None, progress: 
                 client.close()
                 if cluster is not None:
                     cluster.close()
+            # After an interrupt a worker may have finished a run while shutting down
+            # (a running task is not stopped by cancelling it): table what is on disk.
+            # (With an external scheduler a cancelled run may still finish later; the
+            # next invocation finds it.)
+            for spec in todo:
+                if rows.get(spec.run_id, {}).get("status") != "done":
+                    row = finished_row(spec, out / "runs" / spec.run_id)
+                    if row is not None:
+                        rows[spec.run_id] = row
+            write_table(list(rows.values()), out)
     write_table(list(rows.values()), out)
     return [rows[s.run_id] for s in sweep.runs if s.run_id in rows]
 
@@ -344,12 +354,6 @@ def _execute(client, todo, out: Path, rows: dict, progress: bool) -> None:
     except KeyboardInterrupt:
         for future in futures:
             future.cancel()
-        for spec in futures.values():   # finished on a worker, not yet reported back
-            if spec.run_id not in rows:
-                row = finished_row(spec, out / "runs" / spec.run_id)
-                if row is not None:
-                    rows[spec.run_id] = row
-        write_table(list(rows.values()), out)
         raise
     finally:
         bar.close()
