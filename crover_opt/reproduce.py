@@ -69,16 +69,21 @@ FULL = Profile("full", sizes=(25, 50, 250, 500, 1000), alpha_robots=1000, kappa_
                max_wall_time=2400.0)
 
 
+def _alpha_override(alpha: float) -> float | None:
+    """``alpha`` as a run's override of scenario2: None when it is the file's own (the
+    Table III run at that size is then the same run)."""
+    from .scenario import load_scenario
+
+    return None if alpha == load_scenario("scenario2").planner.alpha else alpha
+
+
 def planned_runs(profile: Profile) -> list[RunSpec]:
     """Every run the reproduction needs (duplicates removed)."""
     bound = {"max_wall_time": profile.max_wall_time, "picture": False}
     runs = [RunSpec(scenario=sc, method=m, robots=n, **bound)
             for sc in ("scenario1", "scenario2") for n in profile.sizes for m in TABLE_METHODS]
-    from .scenario import load_scenario
-
-    default_alpha = load_scenario("scenario2").planner.alpha
     runs += [RunSpec(scenario="scenario2", robots=profile.alpha_robots,
-                     alpha=None if a == default_alpha else a, **bound) for a in ALPHAS]
+                     alpha=_alpha_override(a), **bound) for a in ALPHAS]
     runs += [RunSpec(scenario="narrow_passages", robots=profile.kappa_robots, kappa=k, **bound)
              for k in KAPPAS]
     runs += [RunSpec(scenario=lab, robots=profile.lab_robots.get(lab), **bound) for lab in LABS]
@@ -276,15 +281,20 @@ class _Context:
         return path
 
     # -- Fig. 7 -----------------------------------------------------------------------------
-    def _clearances(self, spec):
+    @staticmethod
+    def _clearance(files):
+        """Per-robot minimum obstacle distance of a loaded run (:meth:`run_files`)."""
         from .sim.metrics import obstacle_clearance_per_robot
 
+        sc, traj, _, _ = files
+        return obstacle_clearance_per_robot(traj["positions"], float(traj["radius"]),
+                                            sc.obstacles)
+
+    def _clearances(self, spec):
         files = self.run_files(spec)
         if files is None:
             return None, None
-        sc, traj, _, metrics = files
-        return obstacle_clearance_per_robot(traj["positions"], float(traj["radius"]),
-                                            sc.obstacles), metrics
+        return self._clearance(files), files[3]
 
     def fig7(self) -> dict:
         import matplotlib.pyplot as plt
@@ -292,11 +302,7 @@ class _Context:
         from .viz import _save_atomically
 
         n = self.profile.alpha_robots
-        from .scenario import load_scenario
-
-        default_alpha = load_scenario("scenario2").planner.alpha
-        data = {a: self._clearances(self.spec("scenario2", robots=n,
-                                              alpha=None if a == default_alpha else a))
+        data = {a: self._clearances(self.spec("scenario2", robots=n, alpha=_alpha_override(a)))
                 for a in ALPHAS}
         fig, ax = plt.subplots(figsize=(6.5, 4))
         finite = [c for c, _ in data.values() if c is not None]
@@ -379,7 +385,7 @@ class _Context:
             sc, traj, plans, metrics = files
             draw_run(axes[1, j], sc, traj["positions"], plans, metrics=metrics,
                      title=f"kappa = {k:g}")
-            c, _ = self._clearances(spec)
+            c = self._clearance(files)
             axes[2, j].hist(c, bins=20, color="tab:blue", alpha=0.7)
             axes[2, j].set_xlabel("per-robot minimum distance to obstacles (m)")
             axes[2, j].set_ylabel("robots")
@@ -427,8 +433,7 @@ class _Context:
             first = np.where(inside.any(axis=0), inside.argmax(axis=0), -1)
             t_dest = float(np.mean(first[first >= 0]) * float(traj["dt"])) \
                 if np.any(first >= 0) else float("nan")
-            shares = json.loads(row["control_time_shares"]) \
-                if isinstance(row["control_time_shares"], str) else row["control_time_shares"]
+            shares = m["control_time_shares"]
             per_robot = (shares["dmpc"] + shares["filter"]) * m["t_c_s"] / \
                 max(m["control_steps"] * m["n_robots"], 1)
             rows.append([lab, m["robot_model"], m["n_robots"], 100 * m["reached_fraction"],

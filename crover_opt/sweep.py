@@ -326,7 +326,8 @@ def run_sweep(sweep: SweepSpec, out, *, scheduler: str | None = None, progress: 
                     if row is not None:
                         rows[spec.run_id] = row
             write_table(list(rows.values()), out)
-    write_table(list(rows.values()), out)
+    else:
+        write_table(list(rows.values()), out)
     return [rows[s.run_id] for s in sweep.runs if s.run_id in rows]
 
 

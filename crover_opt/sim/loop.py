@@ -288,6 +288,7 @@ class GMMGuidance:
     def __init__(self, scenario, planner, model, cfg: LoopConfig) -> None:
         self.scenario, self.planner, self.model, self.cfg = scenario, planner, model, cfg
         self.obstacles = scenario.convex_obstacles
+        self.apf = cfg.apf or apf_config_for(scenario, model)
         self.state = None
         self._planned = None
         self._result = None
@@ -334,9 +335,8 @@ class GMMGuidance:
         if np.any(stray):
             carrier[:, stray] = graph_paths(p_now[stray], planner.graph,
                                             0.9 * model.v_max * steps * model.dt, n_apf)
-        apf = cfg.apf or apf_config_for(self.scenario, model)
-        waypoints = apf_waypoints(p_now, mixtures, model.radius, self.scenario.convex_obstacles,
-                                  apf, carrier=carrier)
+        waypoints = apf_waypoints(p_now, mixtures, model.radius, self.obstacles, self.apf,
+                                  carrier=carrier)
         t_waypoints = time.perf_counter() - t0
         record = None
         if cfg.record_every_macro:
