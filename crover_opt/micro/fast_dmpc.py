@@ -1,22 +1,25 @@
 """The linearised DMPC of eq. (12) for many robots at once (the ``fast`` solver).
 
-Every robot's QP has the same shape, so one vectorised ADMM (the OSQP iteration) solves them
-all together: per robot the QP in the input correction ``du`` around a nominal input
-sequence is
+Every robot's QP has the same shape; per robot the QP in the input correction ``du``
+around a nominal input sequence is
 
     min 1/2 du^T H du + g^T du    s.t.   l <= C du <= u,
 
 with the positions linearised along the nominal trajectory (``p = p_bar + P du``, the
 sensitivities from the model's step Jacobians), ``C`` stacking the input box, the ORCA rows
-on the first move and the obstacle half-planes at every predicted step.  ``H + sigma I +
-rho C^T C`` is factorised once per control step for all robots (batched inverse); the
-iterations are batched matrix-vector products, warm-started from the previous step.
+on the first move and the obstacle half-planes at every predicted step.  The QPs are solved
+exactly by the dual active-set method of :mod:`micro.active_set` (compiled, the robots over
+the cores).  Robots whose rows are infeasible (a crowd) get the answer of a batched ADMM
+(the OSQP iteration with fixed rho, ``H + sigma I + rho C^T C`` inverted for those robots,
+at most ``iterations`` iterations, warm-started duals): the least-violating compromise,
+never an exception.  ``qp="admm"`` gives the ADMM alone (for comparison: it stops before
+convergence on many robots).
 
-Every model is covered: differential drive with its closed-form RK4 step, Ackermann and
-the quadrotor through their CasADi steps and Jacobians (with their state bounds linearised
-as rows, and the quadrotor's altitude tracked); it is compared against the exact NLP in the
-tests.  An infeasible crowd leaves ADMM with a residual, never an exception; a robot
-whose answer violates its rows by more than ``brake_residual`` brakes (and is counted).
+Every model is covered: differential drive with its compiled closed-form RK4 rollout,
+Ackermann and the quadrotor through their CasADi steps and Jacobians (with their state
+bounds linearised as rows, and the quadrotor's altitude tracked); it is compared against
+the exact NLP in the tests.  A robot whose answer violates its rows by more than
+``brake_residual`` brakes (and is counted).
 """
 
 from __future__ import annotations
@@ -25,8 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .active_set import OPTIMAL, solve_qps
 from .dmpc import DMPCConfig
-from .models import RobotModel, unicycle_step
+from .models import RobotModel, unicycle_rollout
 
 __all__ = ["FastDMPC", "FastDMPCSolution"]
 
@@ -51,12 +55,18 @@ class FastDMPC:
                  *, rho: float = 10.0, sigma: float = 1e-6, alpha: float = 1.6,
                  iterations: int = 30, brake_residual: float = 1e-2, check_every: int = 5,
                  eps_abs: float = 1e-4, eps_rel: float = 1e-3, threads: int | None = None,
-                 parallel_min_robots: int = 200, move_blocks=(1, 1, 1, 1, 4)) -> None:
+                 parallel_min_robots: int = 200, move_blocks=(1, 1, 1, 1, 4),
+                 qp: str = "active-set") -> None:
+        if qp not in ("active-set", "admm"):
+            raise ValueError(f"qp must be 'active-set' or 'admm', got {qp!r}")
+        self.qp = qp
         self.model, self.cfg = model, config or DMPCConfig()
         self.n_robots = n_robots
         self.rho, self.sigma, self.alpha, self.iterations = rho, sigma, alpha, iterations
         self.check_every, self.eps_abs, self.eps_rel = check_every, eps_abs, eps_rel
         self.last_iterations = 0
+        self.last_admm_robots = 0
+        self.last_active_set_failures = 0
         import os
 
         self.threads = threads if threads is not None else min(2, os.cpu_count() or 1)
@@ -82,8 +92,8 @@ class FastDMPC:
         """Nominal states (R, N + 1, n_x) and their sensitivities to the input blocks,
         (R, N, n_x, n_blocks n_u) (the move blocking folded in as the inputs enter).
 
-        Differential drive: the closed-form RK4 step (:func:`models.unicycle_step`, whose
-        ``A = I + [0 0 -dy; 0 0 dx; 0 0 0]``); other models: the model's CasADi step and
+        Differential drive: the closed-form RK4 step compiled over the horizon
+        (:func:`models.unicycle_rollout`); other models: the model's CasADi step and
         step Jacobians mapped over the robots.
         """
         model, n = self.model, self.cfg.horizon
@@ -95,14 +105,7 @@ class FastDMPC:
         state_sens = np.empty((r, n, nx, nb))
         if model.name == "differential_drive":
             substeps = int(model.params.get("substeps", 4))
-            for k in range(n):
-                xs[:, k + 1], a, b = unicycle_step(xs[:, k], u[:, k], model.dt, substeps)
-                sens[:, 0] += a[:, 0, 2, None] * sens[:, 2]
-                sens[:, 1] += a[:, 1, 2, None] * sens[:, 2]
-                col = self._block_of_step[k] * nu
-                sens[:, :, col:col + nu] += b
-                state_sens[:, k] = sens
-            return xs, state_sens
+            return unicycle_rollout(x0, u, model.dt, substeps, self._block_of_step, nb // nu)
         step, jac = self._mapped(r)
         for k in range(n):
             a, b = jac(xs[:, k].T, u[:, k].T)
@@ -190,7 +193,6 @@ class FastDMPC:
             lo.append((model.state_lower[idx][None, None] - xs[:, 1:, idx]).reshape(r, -1))
             hi.append((model.state_upper[idx][None, None] - xs[:, 1:, idx]).reshape(r, -1))
         gmat = np.concatenate(rows, axis=1)                    # (R, m_G, nb)
-        gmat_t = gmat.transpose(0, 2, 1)
         lo = np.concatenate(lo, axis=1)
         hi = np.concatenate(hi, axis=1)
         nv = nb   # from here on the QP is in the blocked variables
@@ -198,35 +200,39 @@ class FastDMPC:
         def c_times(v):   # C v for (R, nv) -> (R, nv + m_G)
             return np.concatenate([v, (gmat @ v[..., None])[..., 0]], axis=1)
 
-        def ct_times(w):  # C^T w for (R, nv + m_G) -> (R, nv)
-            return w[:, :nv] + (gmat_t @ w[:, nv:, None])[..., 0]
-
+        if self.qp == "active-set":
+            # Exact answers by the dual active-set method (micro/active_set.py); the few
+            # robots it finds infeasible (a crowd) or cannot finish go to ADMM below.
+            x, y, status, _ = solve_qps(h, g, gmat, lo, hi)
+            pending = status != OPTIMAL
+            self.last_active_set_failures = int(pending.sum())
+        else:
+            # Robots whose unconstrained optimum -H^-1 g keeps every row are solved exactly
+            # (most of a swarm in the open); only the others need ADMM.
+            x = -np.linalg.solve(h, g[..., None])[..., 0]
+            cx = c_times(x)
+            pending = ~np.all((cx >= lo - 1e-9) & (cx <= hi + 1e-9), axis=1)
+            y = np.zeros_like(cx)
         # Batched ADMM (OSQP's iteration with fixed rho), warm-started duals when shapes agree.
         # One batched matrix-vector product with the inverse per iteration (np.matmul, not
         # einsum: BLAS-backed and much faster for these small blocks).
-        # Robots whose unconstrained optimum -H^-1 g keeps every row are solved exactly
-        # (most of a swarm in the open); only the others need ADMM.
-        x = -np.linalg.solve(h, g[..., None])[..., 0]
-        cx = c_times(x)
-        free = np.all((cx >= lo - 1e-9) & (cx <= hi + 1e-9), axis=1)
-        z = np.clip(cx, lo, hi)
-        y = np.zeros_like(z)
-        if self._dual is not None and self._dual.shape == z.shape:
-            y[~free] = self._dual[~free]
         self.last_iterations = 0
-        self.last_admm_robots = int((~free).sum())
-        if not np.all(free):
-            bound = np.nonzero(~free)[0]
+        self.last_admm_robots = int(pending.sum())
+        if np.any(pending):
+            bound = np.nonzero(pending)[0]
+            y_b = y[bound]
+            if self._dual is not None and self._dual.shape == y.shape:
+                y_b = self._dual[bound]
             h_b, g_b, c_b = h[bound], g[bound], gmat[bound]
             kinv = np.linalg.inv(h_b + (self.sigma + self.rho) * np.eye(nv)
                                  + self.rho * (c_b.transpose(0, 2, 1) @ c_b))
-            lo_b = np.broadcast_to(lo, z.shape)[bound]
+            lo_b = np.broadcast_to(lo, y.shape)[bound]
             x_b = np.zeros((len(bound), nv))
             z_b = np.clip(np.concatenate([x_b, np.zeros((len(bound), c_b.shape[1]))], axis=1),
                           lo_b, hi[bound])
             x_b, z_b, y_b, self.last_iterations = self._admm_parallel(
-                h_b, kinv, g_b, c_b, lo_b, hi[bound], x_b, z_b, y[bound])
-            x[bound], z[bound], y[bound] = x_b, z_b, y_b
+                h_b, kinv, g_b, c_b, lo_b, hi[bound], x_b, z_b, y_b)
+            x[bound], y[bound] = x_b, y_b
         self._dual = y
         cx = c_times(x)
         violation = np.maximum(np.maximum(lo - cx, cx - hi), 0.0).max(axis=1)

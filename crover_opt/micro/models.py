@@ -17,10 +17,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 __all__ = ["RobotModel", "differential_drive", "ackermann", "quadrotor", "model_for_robot",
-           "unicycle_step"]
+           "unicycle_step", "unicycle_rollout"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,6 +169,75 @@ def unicycle_step(states, inputs, dt: float, substeps: int):
     b[:, 1, 1] = v * (cos_p @ (c * tq))
     b[:, 2, 1] = dt
     return nxt, a, b
+
+
+
+def unicycle_rollout(states, inputs, dt: float, substeps: int, block_of_step, n_blocks: int):
+    """The differential-drive rollout of :func:`unicycle_step` over a horizon, for the
+    fast DMPC, with the sensitivities of the states to the move-blocked inputs.
+
+    Parameters
+    ----------
+    states : (R, 3) initial states
+    inputs : (R, N, 2) nominal inputs
+    block_of_step : (N,) the input block each step belongs to
+    n_blocks : number of input blocks
+
+    Returns ``xs (R, N + 1, 3)`` and ``d x_{k+1} / d u_blocks`` as ``(R, N, 3, 2 n_blocks)``,
+    built by ``S_{k+1} = A_k S_k + B_k E_k`` with the closed-form ``A_k, B_k`` of
+    :func:`unicycle_step` (one compiled loop per robot, the robots over the cores).
+    """
+    x0 = np.ascontiguousarray(states, dtype=float)
+    u = np.ascontiguousarray(inputs, dtype=float)
+    blocks = np.ascontiguousarray(block_of_step, dtype=np.int64)
+    if x0.ndim != 2 or x0.shape[1] != 3 or u.shape != (len(x0), len(blocks), 2):
+        raise ValueError(f"states (R, 3) and inputs (R, N, 2) expected, got {x0.shape} "
+                         f"and {u.shape} for N = {len(blocks)}")
+    return _unicycle_rollout(x0, u, float(dt), int(substeps), blocks, int(n_blocks))
+
+
+@numba.njit(cache=True, parallel=True)
+def _unicycle_rollout(x0, u, dt, substeps, blocks, n_blocks):
+    r, n = u.shape[0], u.shape[1]
+    h = dt / substeps
+    n_q = 2 * substeps + 1
+    weight = np.empty(n_q)
+    t_q = np.empty(n_q)
+    for q in range(n_q):
+        weight[q] = (1.0 if q == 0 or q == n_q - 1 else (4.0 if q % 2 == 1 else 2.0))
+        weight[q] *= h / 6
+        t_q[q] = h * q / 2
+    cols = 2 * n_blocks
+    xs = np.empty((r, n + 1, 3))
+    sens_all = np.empty((r, n, 3, cols))
+    for i in numba.prange(r):
+        sens = np.zeros((3, cols))
+        xs[i, 0] = x0[i]
+        for k in range(n):
+            theta, v, omega = xs[i, k, 2], u[i, k, 0], u[i, k, 1]
+            cos_sum = sin_sum = cos_t = sin_t = 0.0
+            for q in range(n_q):
+                phase = theta + omega * t_q[q]
+                cq, sq = np.cos(phase), np.sin(phase)
+                cos_sum += weight[q] * cq
+                sin_sum += weight[q] * sq
+                cos_t += weight[q] * t_q[q] * cq
+                sin_t += weight[q] * t_q[q] * sq
+            dx, dy = v * cos_sum, v * sin_sum
+            xs[i, k + 1, 0] = xs[i, k, 0] + dx
+            xs[i, k + 1, 1] = xs[i, k, 1] + dy
+            xs[i, k + 1, 2] = theta + omega * dt
+            for j in range(cols):          # A = I + [0 0 -dy; 0 0 dx; 0 0 0]
+                sens[0, j] -= dy * sens[2, j]
+                sens[1, j] += dx * sens[2, j]
+            col = 2 * blocks[k]             # + B E_k
+            sens[0, col] += cos_sum
+            sens[1, col] += sin_sum
+            sens[0, col + 1] -= v * sin_t
+            sens[1, col + 1] += v * cos_t
+            sens[2, col + 1] += dt
+            sens_all[i, k] = sens
+    return xs, sens_all
 
 
 def ackermann(*, radius: float, v_max: float, wheelbase: float, steering_max: float,

@@ -39,14 +39,16 @@ def _crowd(n_robots):
 
 @pytest.mark.parametrize("n_robots", [25, 250, 1000])
 @pytest.mark.parametrize("with_rows", [False, True])
-def test_fast_dmpc_control_step(benchmark, n_robots, with_rows):
-    """One control step of the batched prototype: ORCA + obstacle rows + QPs for all."""
+@pytest.mark.parametrize("qp", ["active-set", "admm"])
+def test_fast_dmpc_control_step(benchmark, n_robots, with_rows, qp):
+    """One control step of the batched DMPC: ORCA + obstacle rows + QPs for all, by the
+    dual active-set solver (the default) or the batched ADMM alone (the ratio of the two)."""
     from crover_opt.micro.fast_dmpc import FastDMPC
     from crover_opt.micro.orca import neighbour_pairs, orca_half_planes
     from crover_opt.micro.polytopes import obstacle_half_planes
 
     model, obstacle, x, refs = _crowd(n_robots)
-    fast = FastDMPC(model, len(x))
+    fast = FastDMPC(model, len(x), qp=qp)
 
     def step():
         kwargs = {}
@@ -60,7 +62,8 @@ def test_fast_dmpc_control_step(benchmark, n_robots, with_rows):
         return fast.solve(x, refs, **kwargs)
 
     sol = benchmark.pedantic(step, rounds=3, warmup_rounds=1)
-    benchmark.extra_info.update(robots=len(x), max_residual=float(sol.primal_residual.max()))
+    benchmark.extra_info.update(robots=len(x), max_residual=float(sol.primal_residual.max()),
+                                admm_robots=fast.last_admm_robots)
 
 
 @pytest.mark.parametrize("n_robots", [25, 100, 250, 1000])

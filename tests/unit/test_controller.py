@@ -57,9 +57,11 @@ def test_antipodal_exchange_without_contact(n_robots, circle_radius, steps):
     worst, arrived, failures = exchange(n_robots, circle_radius, steps)
     assert worst >= 0.0                    # zero contact
     assert failures == 0
-    # Measured: all of 2 and 4 arrive; of 100, 49 % within 60 s (a jam remains at the
-    # centre: the controller keeps robots apart but does not untangle a dense crossing).
-    assert arrived >= (0.45 if n_robots == 100 else 1.0)
+    # Measured: all of 2 and 4 arrive; of 100, 5 % within 60 s: the exact answers of the
+    # QPs keep ORCA's rows and the crossing jams at the centre, apart and for ever.  (Until
+    # the QPs were solved exactly, ADMM's stop after 30 iterations let 49-97 % through by
+    # violating rows; ADMM run to 1e-7 gives 7 %, as the active set does.  docs/design-notes.)
+    assert arrived >= (0.03 if n_robots == 100 else 1.0)
 
 
 def _car_facing_wall(recovery: bool, behind_wall: bool = False):

@@ -86,3 +86,29 @@ def test_quadrotor_tilt_accelerates_sideways():
     xs = m.simulate(x0, np.tile([hover, 0, 0, 0], (10, 1)))
     assert xs[-1, 2] == pytest.approx(0.6, abs=1e-9)          # altitude held
     assert xs[-1, 3] == pytest.approx(9.81 * np.tan(0.1) * 1.0, rel=1e-9)  # vx = g tan(theta) t
+
+
+def test_unicycle_rollout_matches_the_casadi_step_and_jacobians():
+    """The compiled differential-drive rollout of the fast DMPC against the model's own
+    CasADi RK4 step and step Jacobians, chained by hand (S_{k+1} = A S_k + B E_k)."""
+    from crover_opt.micro.models import unicycle_rollout
+
+    m = model_for_robot(load_robot("differential_drive"), dt=0.1)
+    rng = np.random.default_rng(3)
+    r, n = 7, 9
+    blocks = np.array([0, 1, 2, 2, 2, 3, 3, 3, 3])
+    x0 = np.c_[rng.uniform(-5, 5, (r, 2)), rng.uniform(-np.pi, np.pi, r)]
+    u = np.stack([rng.uniform(m.input_lower, m.input_upper) for _ in range(r * n)])
+    u = u.reshape(r, n, 2)
+    xs, sens = unicycle_rollout(x0, u, m.dt, int(m.params["substeps"]), blocks, 4)
+    for i in range(r):
+        x, s = x0[i], np.zeros((3, 8))
+        for k in range(n):
+            a, b = (np.asarray(v) for v in m.step_jacobians(x, u[i, k]))
+            x = np.asarray(m.step(x, u[i, k])).ravel()
+            s = a @ s
+            s[:, 2 * blocks[k]:2 * blocks[k] + 2] += b
+            np.testing.assert_allclose(xs[i, k + 1], x, atol=1e-12)
+            np.testing.assert_allclose(sens[i, k], s, atol=1e-12)
+    with pytest.raises(ValueError, match="expected"):
+        unicycle_rollout(x0[:, :2], u, m.dt, 4, blocks, 4)
