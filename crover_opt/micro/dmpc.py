@@ -39,6 +39,13 @@ class DMPCConfig:
     max_obstacles: int = 8       # obstacle half-planes (unused ones padded away)
     slack_weight: float = 1e4    # penalty on violated collision rows
     max_iter: int = 200          # Ipopt iterations per solve
+    # Ipopt's Hessian: "exact", "cost" (Gauss-Newton: the cost's constant Hessian, with an
+    # exact-Hessian re-solve when it fails), or "auto": "cost" for the quadrotor, whose exact
+    # Hessian through RK4 is most of its solve time, "exact" for the others.
+    hessian: str = "auto"
+    max_iter_cost: int = 50      # Gauss-Newton iterations before the exact re-solve
+    mu_init: float = 1e-3        # Ipopt's first barrier parameter (warm-started solves)
+    tol: float = 1e-6            # Ipopt's convergence tolerance
 
 
 @dataclass(frozen=True)
@@ -49,6 +56,7 @@ class DMPCSolution:
     slack: float             # largest collision-row violation (0 when all hold)
     success: bool            # Ipopt converged
     time_s: float
+    fallback: bool = False   # the Gauss-Newton solve failed and the exact one answered
 
 
 class ExactDMPC:
@@ -97,15 +105,52 @@ class ExactDMPC:
         opti.subject_to(ca.vec(s_obs) >= 0)
         cost += cfg.slack_weight * (ca.sum1(s_orca) + ca.sum1(ca.vec(s_obs)))
         opti.minimize(cost)
-        opti.solver("ipopt", {"print_time": False, "error_on_fail": False, "expand": True},
-                    {"print_level": 0, "sb": "yes", "max_iter": cfg.max_iter,
-                     "tol": 1e-6, "warm_start_init_point": "yes"})
-        self._fn = opti.to_function(
-            "dmpc", [x0, ref, u_prev, orca_n, orca_b, obs_n, obs_b, x, u],
-            [x, u, ca.mmax(ca.vertcat(s_orca, ca.vec(s_obs)))])
+        if cfg.hessian not in ("auto", "exact", "cost"):
+            raise ValueError(f"hessian must be 'auto', 'exact' or 'cost', got {cfg.hessian!r}")
+        self.hessian = cfg.hessian if cfg.hessian != "auto" else (
+            "cost" if model.name == "quadrotor" else "exact")
+        signature = ([x0, ref, u_prev, orca_n, orca_b, obs_n, obs_b, x, u],
+                     [x, u, ca.mmax(ca.vertcat(s_orca, ca.vec(s_obs)))])
+        self._fn = self._compiled(opti, signature, self.hessian)
+        self._fn_exact = (self._fn if self.hessian == "exact"
+                          else self._compiled(opti, signature, "exact"))
         self._guess_x: np.ndarray | None = None
         self._guess_u: np.ndarray | None = None
         self._u_prev = model.hover_input()
+
+    def _compiled(self, opti, signature, hessian: str):
+        """The NLP as one CasADi function (Ipopt inside), with the exact Hessian of the
+        Lagrangian or the cost's (:meth:`_cost_hessian`)."""
+        cfg = self.cfg
+        options = {"print_time": False, "error_on_fail": False, "expand": True}
+        ipopt = {"print_level": 0, "sb": "yes", "tol": cfg.tol, "warm_start_init_point": "yes",
+                 "mu_init": cfg.mu_init, "nlp_scaling_method": "none",
+                 "max_iter": cfg.max_iter}
+        if hessian == "cost":
+            options["hess_lag"] = self._cost_hessian(opti)
+            ipopt.update(hessian_constant="yes", max_iter=min(cfg.max_iter, cfg.max_iter_cost))
+        opti.solver("ipopt", options, ipopt)
+        return opti.to_function(f"dmpc_{hessian}", *signature)
+
+    @staticmethod
+    def _cost_hessian(opti):
+        """Ipopt's ``hess_lag`` with the cost's Hessian only (the dynamics' curvature
+        dropped: a Gauss-Newton Hessian, as acados and CasADi users do for tracking MPC).
+
+        The cost of eq. (12) is quadratic, so the Hessian is a constant matrix; the
+        solution is the same KKT point (the Hessian changes Ipopt's steps, not its
+        optimality conditions), the iterations are far cheaper than the exact Hessian
+        through RK4.
+        """
+        import casadi as ca
+
+        hess = ca.evalf(ca.hessian(opti.f, opti.x)[0])
+        x = ca.MX.sym("x", opti.nx)
+        p = ca.MX.sym("p", opti.np)
+        lam_f = ca.MX.sym("lam_f")
+        lam_g = ca.MX.sym("lam_g", opti.ng)
+        return ca.Function("cost_hessian", [x, p, lam_f, lam_g],
+                           [lam_f * ca.triu(ca.sparsify(hess))])
 
     def _pad(self, normal, offset, rows: int) -> tuple[np.ndarray, np.ndarray]:
         n_out = np.zeros((rows, 2))
@@ -140,19 +185,26 @@ class ExactDMPC:
         else:  # shift the previous solution one step
             gx = np.c_[x0[:, None], self._guess_x[:, 2:], self._guess_x[:, -1:]]
             gu = np.c_[self._guess_u[:, 1:], self._guess_u[:, -1:]]
-        xs, us, slack = self._fn(x0, ref, self._u_prev, on, ob, pn, pb, gx, gu)
+        args = (x0, ref, self._u_prev, on, ob, pn, pb, gx, gu)
+        xs, us, slack = self._fn(*args)
+        success = bool(self._fn.stats().get("success", False))
+        fallback = False
+        if not success and self._fn_exact is not self._fn:
+            # The Gauss-Newton steps did not converge (large tracking residuals make the
+            # dropped curvature matter): the exact Hessian answers instead, counted.
+            xs, us, slack = self._fn_exact(*args)
+            success = bool(self._fn_exact.stats().get("success", False))
+            fallback = True
         xs, us = np.asarray(xs), np.asarray(us)
-        stats = self._fn.stats()
-        success = bool(stats.get("success", False))
         if not np.all(np.isfinite(us)):
             # A failed solve: brake (hold position) and forget the guess.
             self._guess_x = self._guess_u = None
             u_now = model.hover_input()
             return DMPCSolution(u_now, np.tile(x0, (cfg.horizon + 1, 1)),
                                 np.tile(u_now, (cfg.horizon, 1)), np.inf, False,
-                                time.perf_counter() - t0)
+                                time.perf_counter() - t0, fallback)
         self._guess_x, self._guess_u = xs, us
         u_now = np.clip(us[:, 0], model.input_lower, model.input_upper)
         self._u_prev = u_now
         return DMPCSolution(u_now, xs.T, us.T, max(0.0, float(slack)), success,
-                            time.perf_counter() - t0)
+                            time.perf_counter() - t0, fallback)

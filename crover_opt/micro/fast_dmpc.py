@@ -161,7 +161,7 @@ class FastDMPC:
         reg = e.T @ (2 * cfg.r_input * np.eye(nv) + 2 * cfg.r_rate * (d.T @ d)) @ e
         h = 2 * cfg.q_track * (pmat.transpose(0, 2, 1) @ pmat) + reg
         hover = np.tile(self.hover, n)[None]
-        g = 2 * cfg.q_track * np.einsum("rki,rk->ri", pmat, resid) \
+        g = 2 * cfg.q_track * (pmat.transpose(0, 2, 1) @ resid[..., None])[..., 0] \
             + (2 * cfg.r_input * (u_flat - hover)
                + 2 * cfg.r_rate * ((u_flat @ d.T) - d0) @ d) @ e
 
@@ -178,15 +178,15 @@ class FastDMPC:
             m = self._rows_needed(orca[0], r, cfg.max_orca)
             c, b = self._padded(orca, r, m)
             # n . (p_1 - p_0) / dt <= b  ->  n . P_0 du / dt <= b - n . (p_bar_1 - p_0) / dt
-            rows.append(np.einsum("rmi,riv->rmv", c, psens_b[:, 0]) / model.dt)
+            rows.append((c @ psens_b[:, 0]) / model.dt)
             lo.append(np.full((r, m), -np.inf))
-            hi.append(b - np.einsum("rmi,ri->rm", c, p_bar[:, 0] - x0[:, :2]) / model.dt)
+            hi.append(b - (c @ (p_bar[:, 0] - x0[:, :2])[..., None])[..., 0] / model.dt)
         if obstacles is not None and len(obstacles[0]):
             m = self._rows_needed(obstacles[0], r, cfg.max_obstacles)
             c, b = self._padded(obstacles, r, m)
-            rows.append(np.einsum("rmi,rkiv->rkmv", c, psens_b).reshape(r, n * m, nb))
+            rows.append((c[:, None] @ psens_b).reshape(r, n * m, nb))   # (R, N, m, nb)
             lo.append(np.full((r, n * m), -np.inf))
-            hi.append((b[:, None, :] - np.einsum("rmi,rki->rkm", c, p_bar)).reshape(r, n * m))
+            hi.append((b[:, None, :] - p_bar @ c.transpose(0, 2, 1)).reshape(r, n * m))
         if len(self._bounded):   # state bounds at every predicted step, linearised
             idx = self._bounded
             rows.append(ssens[:, :, idx].reshape(r, n * len(idx), nb))
@@ -240,7 +240,7 @@ class FastDMPC:
         u_new = np.clip(u_flat + x @ e.T, np.tile(model.input_lower, n),
                         np.tile(model.input_upper, n))
         u_new = u_new.reshape(r, n, nu)
-        positions = p_bar + np.einsum("rkiv,rv->rki", psens_b, x)
+        positions = p_bar + (psens_b @ x[:, None, :, None])[..., 0]
         braked = violation > self.brake_residual
         if np.any(braked):
             u_new[braked] = self.hover

@@ -10,15 +10,22 @@ from crover_opt.micro.models import model_for_robot
 from crover_opt.scenario import load_robot
 
 
-@pytest.mark.parametrize("name", ["differential_drive", "ddr", "ackermann", "quadrotor"])
-def test_exact_dmpc_solve(benchmark, name):
+@pytest.mark.parametrize("name,hessian", [
+    ("differential_drive", "auto"), ("ddr", "auto"), ("ackermann", "auto"),
+    ("quadrotor", "auto"),     # the cost's Hessian (Gauss-Newton)
+    ("quadrotor", "exact"),    # the exact Hessian of the Lagrangian: the ratio of the two
+])
+def test_exact_dmpc_solve(benchmark, name, hessian):
+    from crover_opt.micro.dmpc import DMPCConfig
+
     model = model_for_robot(load_robot(name), dt=0.1)
-    ctl = ExactDMPC(model)
+    ctl = ExactDMPC(model, DMPCConfig(hessian=hessian))
     x = model.initial_state([0.0, 0.0])
     ref = np.c_[np.linspace(0.05, 0.8, 16) * model.v_max / 1.5 * 1.5, np.zeros(16)]
     ctl.solve(x, ref)  # warm the guess
     sol = benchmark.pedantic(ctl.solve, args=(x, ref), rounds=20, warmup_rounds=2)
-    benchmark.extra_info.update(states=model.n_x, inputs=model.n_u, success=sol.success)
+    benchmark.extra_info.update(states=model.n_x, inputs=model.n_u, success=sol.success,
+                                hessian=ctl.hessian, fallback=sol.fallback)
 
 
 def _crowd(n_robots):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from crover_opt.micro.dmpc import ExactDMPC
+from crover_opt.micro.dmpc import DMPCConfig, ExactDMPC
 from crover_opt.micro.models import model_for_robot
 from crover_opt.scenario import load_robot
 
@@ -73,3 +73,36 @@ def test_orca_row_limits_the_first_velocity():
     first_velocity = (sol.states[1, :2] - sol.states[0, :2]) / model.dt
     assert first_velocity[0] <= 0.3 + 1e-6
     assert sol.slack <= 1e-6
+
+
+def test_gauss_newton_hessian_reaches_the_exact_hessians_answer():
+    """The quadrotor's default (the cost's Hessian only) against the exact Hessian of the
+    Lagrangian: the same KKT point at states along a figure-eight, with a wall row (both
+    solved to a tight tolerance: at the default 1e-6 the weakly weighted last inputs of the
+    horizon differ by up to 5e-4)."""
+    model = model_for_robot(load_robot("quadrotor"), dt=0.1)
+    cost = ExactDMPC(model, DMPCConfig(tol=1e-12))
+    exact = ExactDMPC(model, DMPCConfig(hessian="exact", tol=1e-12))
+    assert cost.hessian == "cost" and exact.hessian == "exact"
+    ref = figure_eight(1.0, 0.2)
+    wall = (np.array([[0.0, 1.0]]), np.array([0.15]))          # y <= 0.15
+    x = model.initial_state([0.0, 0.0])
+    for k in range(30):
+        r = ref(k * 0.1 + 0.1 * np.arange(1, 17))
+        a, b = cost.solve(x, r, obstacles=wall), exact.solve(x, r, obstacles=wall)
+        assert a.success and b.success and not a.fallback
+        np.testing.assert_allclose(a.inputs, b.inputs, atol=1e-6)
+        x = np.asarray(model.step(x, a.u)).ravel()
+
+
+def test_a_failed_gauss_newton_solve_is_answered_by_the_exact_hessian():
+    model = model_for_robot(load_robot("quadrotor"), dt=0.1)
+    starved = ExactDMPC(model, DMPCConfig(hessian="cost", max_iter_cost=1))
+    exact = ExactDMPC(model, DMPCConfig(hessian="exact"))
+    x = model.initial_state([0.0, 0.0])
+    ref = np.c_[np.linspace(0.05, 0.8, 16), np.zeros(16)]
+    a, b = starved.solve(x, ref), exact.solve(x, ref)
+    assert a.fallback and a.success
+    np.testing.assert_allclose(a.inputs, b.inputs, atol=1e-9)
+    with pytest.raises(ValueError, match="hessian"):
+        ExactDMPC(model, DMPCConfig(hessian="bfgs"))
