@@ -60,6 +60,7 @@ class StepReport:
     inaccurate: int = 0        # fast DMPC answers beyond the residual tolerance (filtered)
     filtered: int = 0          # speeds the first-move filter changed
     recoveries: int = 0        # Ackermann cars that started a reversing manoeuvre
+    hessian_fallbacks: int = 0  # exact DMPC: Gauss-Newton solves re-solved exactly
     times: dict = field(default_factory=lambda: dict.fromkeys(
         ("neighbours", "orca", "polytopes", "dmpc", "filter"), 0.0))
 
@@ -152,6 +153,7 @@ class SwarmController:
                                 orca=_rows(planes, i, np.zeros(2), self.cfg.dmpc.max_orca),
                                 obstacles=_rows(walls, i, p[i], self.cfg.dmpc.max_obstacles))
                 u[i] = sol.u
+                report.hessian_fallbacks += sol.fallback
                 # A failed solve or a row the robot cannot keep: brake (the safe action).
                 if not np.isfinite(sol.slack) or sol.slack > 1e-3:
                     u[i] = self.model.hover_input()
