@@ -26,7 +26,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["OPTIMAL", "INFEASIBLE", "ITERATION_LIMIT", "solve_qps"]
+__all__ = ["OPTIMAL", "INFEASIBLE", "ITERATION_LIMIT", "solve_qps", "admm_qps"]
 
 OPTIMAL, INFEASIBLE, ITERATION_LIMIT = 0, 1, 2
 
@@ -112,7 +112,7 @@ def _solve_one(H, g, gmat, lo, hi, x, y, tol, max_iter):
         x[i] = -(J[i] @ w)
     norms = np.ones(m)
     for j in range(gmat.shape[0]):
-        norms[n + j] = max(math.sqrt(gmat[j] @ gmat[j]), 1e-300)
+        norms[n + j] = math.sqrt(gmat[j] @ gmat[j])   # 0: a padding row (0 x <= b)
 
     R = np.zeros((n, n))
     u = np.zeros(n + 1)
@@ -128,6 +128,8 @@ def _solve_one(H, g, gmat, lo, hi, x, y, tol, max_iter):
         # Step 1: the most violated row (relative to its normal's length).
         worst, p = -tol, -1
         for j in range(m):
+            if norms[j] == 0.0:
+                continue
             v = x[j] if j < n else gmat[j - n] @ x
             if v < lo[j] and not is_active[2 * j]:
                 s = (v - lo[j]) / norms[j]
@@ -257,3 +259,93 @@ def solve_qps(h, g, gmat, lo, hi, *, tol: float = 1e-9, max_iter: int | None = N
     limit = 3 * (n + gmat.shape[1]) if max_iter is None else int(max_iter)
     _solve_batch(h, g, gmat, lo, hi, x, y, status, iterations, float(tol), limit)
     return x, y, status, iterations
+
+
+@numba.njit(cache=True)
+def _admm_one(h, kinv, g, gmat, lo, hi, x, z, y, rho, sigma, alpha, max_iter, check_every,
+              eps_abs, eps_rel):
+    """OSQP's iteration (fixed rho, relaxation alpha) on one QP, from ``x, z, y`` in place;
+    stops at the first check (every ``check_every`` iterations) that meets OSQP's
+    tolerances.  Returns the iterations done."""
+    n = x.shape[0]
+    m = gmat.shape[0]
+    rhs = np.empty(n)
+    x_t = np.empty(n)
+    done = 0
+    while done < max_iter:
+        for _ in range(min(check_every, max_iter - done)):
+            for i in range(n):
+                rhs[i] = sigma * x[i] - g[i] + rho * z[i] - y[i]
+            for j in range(m):
+                w = rho * z[n + j] - y[n + j]
+                for i in range(n):
+                    rhs[i] += gmat[j, i] * w
+            for i in range(n):
+                x_t[i] = kinv[i] @ rhs
+            for j in range(n + m):
+                cx = x_t[j] if j < n else gmat[j - n] @ x_t
+                relaxed = alpha * cx + (1 - alpha) * z[j]
+                z_new = min(max(relaxed + y[j] / rho, lo[j]), hi[j])
+                y[j] += rho * (relaxed - z_new)
+                z[j] = z_new
+            for i in range(n):
+                x[i] = alpha * x_t[i] + (1 - alpha) * x[i]
+        done += check_every
+        # OSQP's residuals: primal |C x - z|, dual |H x + g + C^T y|.
+        primal = scale_p = 0.0
+        for j in range(n + m):
+            cx = x[j] if j < n else gmat[j - n] @ x
+            primal = max(primal, abs(cx - z[j]))
+            scale_p = max(scale_p, abs(cx), abs(z[j]))
+        dual = scale_d = 0.0
+        g_max = 0.0
+        for i in range(n):
+            hx = h[i] @ x
+            cty = y[i]
+            for j in range(m):
+                cty += gmat[j, i] * y[n + j]
+            dual = max(dual, abs(hx + g[i] + cty))
+            scale_d = max(scale_d, abs(hx), abs(cty))
+            g_max = max(g_max, abs(g[i]))
+        scale_d = max(scale_d, g_max)
+        if primal <= eps_abs + eps_rel * scale_p and dual <= eps_abs + eps_rel * scale_d:
+            break
+    return min(done, max_iter)
+
+
+@numba.njit(cache=True, parallel=True)
+def _admm_batch(h, kinv, g, gmat, lo, hi, x, z, y, iterations, rho, sigma, alpha, max_iter,
+                check_every, eps_abs, eps_rel):
+    for k in numba.prange(h.shape[0]):
+        iterations[k] = _admm_one(h[k], kinv[k], g[k], gmat[k], lo[k], hi[k], x[k], z[k],
+                                  y[k], rho, sigma, alpha, max_iter, check_every, eps_abs,
+                                  eps_rel)
+
+
+def admm_qps(h, g, gmat, lo, hi, y, *, rho: float = 10.0, sigma: float = 1e-6,
+             alpha: float = 1.6, iterations: int = 30, check_every: int = 5,
+             eps_abs: float = 1e-4, eps_rel: float = 1e-3):
+    """The same QPs as :func:`solve_qps` by ADMM (OSQP's iteration with a fixed ``rho``),
+    from ``x = 0`` and the multipliers ``y`` (a warm start), each QP stopping when it meets
+    OSQP's tolerances or after ``iterations``.  On infeasible rows it returns the iterate
+    it reached: a compromise that violates rows, which the caller must treat as such.
+
+    Returns ``x (R, n)``, ``z (R, n + m)`` (the clipped row values), ``y`` and the
+    iterations of each QP.
+    """
+    h = np.ascontiguousarray(h, dtype=float)
+    g = np.ascontiguousarray(g, dtype=float)
+    gmat = np.ascontiguousarray(gmat, dtype=float)
+    r, n = g.shape
+    shape = (r, n + gmat.shape[1])
+    lo = np.ascontiguousarray(np.broadcast_to(lo, shape), dtype=float)
+    hi = np.ascontiguousarray(np.broadcast_to(hi, shape), dtype=float)
+    y = np.array(np.broadcast_to(y, shape), dtype=float)
+    kinv = np.linalg.inv(h + (sigma + rho) * np.eye(n) + rho * (gmat.transpose(0, 2, 1) @ gmat))
+    x = np.zeros((r, n))
+    z = np.clip(np.zeros(shape), lo, hi)
+    its = np.zeros(r, dtype=np.int64)
+    _admm_batch(h, np.ascontiguousarray(kinv), g, gmat, lo, hi, x, z, y, its, float(rho),
+                float(sigma), float(alpha), int(iterations), int(check_every), float(eps_abs),
+                float(eps_rel))
+    return x, z, y, its

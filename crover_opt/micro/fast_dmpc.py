@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .active_set import OPTIMAL, solve_qps
+from .active_set import OPTIMAL, admm_qps, solve_qps
 from .dmpc import DMPCConfig
 from .models import RobotModel, unicycle_rollout
 
@@ -54,8 +54,7 @@ class FastDMPC:
     def __init__(self, model: RobotModel, n_robots: int, config: DMPCConfig | None = None,
                  *, rho: float = 10.0, sigma: float = 1e-6, alpha: float = 1.6,
                  iterations: int = 30, brake_residual: float = 1e-2, check_every: int = 5,
-                 eps_abs: float = 1e-4, eps_rel: float = 1e-3, threads: int | None = None,
-                 parallel_min_robots: int = 200, move_blocks=(1, 1, 1, 1, 4),
+                 eps_abs: float = 1e-4, eps_rel: float = 1e-3, move_blocks=(1, 1, 1, 1, 4),
                  qp: str = "active-set") -> None:
         if qp not in ("active-set", "admm"):
             raise ValueError(f"qp must be 'active-set' or 'admm', got {qp!r}")
@@ -67,10 +66,6 @@ class FastDMPC:
         self.last_iterations = 0
         self.last_admm_robots = 0
         self.last_active_set_failures = 0
-        import os
-
-        self.threads = threads if threads is not None else min(2, os.cpu_count() or 1)
-        self.parallel_min_robots = parallel_min_robots
         # A robot whose QP answer violates its rows by more than this brakes instead
         # (v = omega = 0: it stays where it is, the safe action of a crowded robot).
         self.brake_residual = brake_residual
@@ -213,9 +208,8 @@ class FastDMPC:
             cx = c_times(x)
             pending = ~np.all((cx >= lo - 1e-9) & (cx <= hi + 1e-9), axis=1)
             y = np.zeros_like(cx)
-        # Batched ADMM (OSQP's iteration with fixed rho), warm-started duals when shapes agree.
-        # One batched matrix-vector product with the inverse per iteration (np.matmul, not
-        # einsum: BLAS-backed and much faster for these small blocks).
+        # ADMM (OSQP's iteration with fixed rho, compiled per robot), warm-started duals
+        # when the shapes agree.
         self.last_iterations = 0
         self.last_admm_robots = int(pending.sum())
         if np.any(pending):
@@ -223,16 +217,13 @@ class FastDMPC:
             y_b = y[bound]
             if self._dual is not None and self._dual.shape == y.shape:
                 y_b = self._dual[bound]
-            h_b, g_b, c_b = h[bound], g[bound], gmat[bound]
-            kinv = np.linalg.inv(h_b + (self.sigma + self.rho) * np.eye(nv)
-                                 + self.rho * (c_b.transpose(0, 2, 1) @ c_b))
-            lo_b = np.broadcast_to(lo, y.shape)[bound]
-            x_b = np.zeros((len(bound), nv))
-            z_b = np.clip(np.concatenate([x_b, np.zeros((len(bound), c_b.shape[1]))], axis=1),
-                          lo_b, hi[bound])
-            x_b, z_b, y_b, self.last_iterations = self._admm_parallel(
-                h_b, kinv, g_b, c_b, lo_b, hi[bound], x_b, z_b, y_b)
+            x_b, _, y_b, its = admm_qps(
+                h[bound], g[bound], gmat[bound], np.broadcast_to(lo, y.shape)[bound],
+                hi[bound], y_b, rho=self.rho, sigma=self.sigma, alpha=self.alpha,
+                iterations=self.iterations, check_every=self.check_every,
+                eps_abs=self.eps_abs, eps_rel=self.eps_rel)
             x[bound], y[bound] = x_b, y_b
+            self.last_iterations = int(its.max())
         self._dual = y
         cx = c_times(x)
         violation = np.maximum(np.maximum(lo - cx, cx - hi), 0.0).max(axis=1)
@@ -276,76 +267,6 @@ class FastDMPC:
                 e[k * nu:(k + 1) * nu, b * nu:(b + 1) * nu] = np.eye(nu)
             step += size
         return e
-
-    def _admm_parallel(self, h, kinv, g, gmat, lo, hi, x, z, y):
-        """:meth:`_admm` on independent halves of the robots in ``threads`` threads (numpy
-        releases the GIL in its batched products; the robots' QPs do not interact)."""
-        if self.threads <= 1 or len(x) < self.parallel_min_robots:
-            return self._admm(h, kinv, g, gmat, lo, hi, x, z, y)
-        from concurrent.futures import ThreadPoolExecutor
-
-        pool = self.__dict__.get("_pool")
-        if pool is None:
-            pool = self._pool = ThreadPoolExecutor(self.threads)
-        lo = np.broadcast_to(lo, z.shape)
-        bounds = np.linspace(0, len(x), self.threads + 1).round().astype(int)
-        parts = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-        jobs = [pool.submit(self._admm, h[i], kinv[i], g[i], gmat[i], lo[i], hi[i],
-                            x[i].copy(), z[i].copy(), y[i].copy()) for i in parts]
-        iterations = 0
-        for i, job in zip(parts, jobs, strict=True):
-            x[i], z[i], y[i], its = job.result()
-            iterations = max(iterations, its)
-        return x, z, y, iterations
-
-    def _admm(self, h, kinv, g, gmat, lo, hi, x, z, y):
-        """Batched ADMM (OSQP's iteration, fixed rho) until every robot's QP has converged.
-
-        Every ``check_every`` iterations the primal residual ``|C x - z|`` and the dual
-        residual ``|H x + g + C^T y|`` of each robot are compared with OSQP's tolerances
-        (``eps_abs + eps_rel * scale``); robots that meet them leave the working set, so a
-        step costs what its hardest robots need, at most ``iterations``.  Returns the
-        iterates and the iterations the hardest robot took.
-        """
-        nv = x.shape[1]
-        rho, sigma, alpha = self.rho, self.sigma, self.alpha
-        work = np.arange(len(x))
-        done = 0
-        lo = np.broadcast_to(lo, z.shape)
-        k_w, g_w, c_w, lo_w, hi_w = kinv, g, gmat, lo, hi
-        x_w, z_w, y_w = x, z, y
-        while done < self.iterations and len(work):
-            ct_w = c_w.transpose(0, 2, 1)
-            for _ in range(min(self.check_every, self.iterations - done)):
-                rhs = sigma * x_w - g_w + (rho * z_w - y_w)[:, :nv] \
-                    + (ct_w @ (rho * z_w - y_w)[:, nv:, None])[..., 0]
-                x_t = (k_w @ rhs[..., None])[..., 0]
-                z_t = np.concatenate([x_t, (c_w @ x_t[..., None])[..., 0]], axis=1)
-                x_w = alpha * x_t + (1 - alpha) * x_w
-                z_relax = alpha * z_t + (1 - alpha) * z_w
-                z_new = np.clip(z_relax + y_w / rho, lo_w, hi_w)
-                y_w = y_w + rho * (z_relax - z_new)
-                z_w = z_new
-            done += self.check_every
-            x[work], z[work], y[work] = x_w, z_w, y_w
-            cx = np.concatenate([x_w, (c_w @ x_w[..., None])[..., 0]], axis=1)
-            primal = np.abs(cx - z_w).max(axis=1)
-            cty = y_w[:, :nv] + (ct_w @ y_w[:, nv:, None])[..., 0]
-            hx = (h[work] @ x_w[..., None])[..., 0]
-            dual = np.abs(hx + g_w + cty).max(axis=1)
-            scale_p = np.maximum(np.abs(cx).max(axis=1), np.abs(z_w).max(axis=1))
-            scale_d = np.maximum.reduce([np.abs(hx).max(axis=1), np.abs(g_w).max(axis=1),
-                                         np.abs(cty).max(axis=1)])
-            open_ = (primal > self.eps_abs + self.eps_rel * scale_p) | \
-                (dual > self.eps_abs + self.eps_rel * scale_d)
-            if not np.any(open_):
-                break
-            if open_.mean() < 0.75:   # compact the working set when it pays
-                work = work[open_]
-                k_w, g_w, c_w = kinv[work], g[work], gmat[work]
-                lo_w = lo[work]
-                hi_w, x_w, z_w, y_w = hi[work], x[work], z[work], y[work]
-        return x, z, y, min(done, self.iterations)
 
     @staticmethod
     def _rows_needed(owner, r: int, cap: int) -> int:

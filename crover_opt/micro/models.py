@@ -216,9 +216,12 @@ def _unicycle_rollout(x0, u, dt, substeps, blocks, n_blocks):
         for k in range(n):
             theta, v, omega = xs[i, k, 2], u[i, k, 0], u[i, k, 1]
             cos_sum = sin_sum = cos_t = sin_t = 0.0
+            # cos, sin of theta + omega t_q by rotations of omega h / 2 (two sincos a step)
+            cq, sq = np.cos(theta), np.sin(theta)
+            c_step, s_step = np.cos(omega * h / 2), np.sin(omega * h / 2)
             for q in range(n_q):
-                phase = theta + omega * t_q[q]
-                cq, sq = np.cos(phase), np.sin(phase)
+                if q > 0:
+                    cq, sq = cq * c_step - sq * s_step, sq * c_step + cq * s_step
                 cos_sum += weight[q] * cq
                 sin_sum += weight[q] * sq
                 cos_t += weight[q] * t_q[q] * cq

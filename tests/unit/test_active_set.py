@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
-from crover_opt.micro.active_set import INFEASIBLE, OPTIMAL, solve_qps
+from crover_opt.micro.active_set import INFEASIBLE, OPTIMAL, admm_qps, solve_qps
 
 
 def random_qps(seed: int, r: int = 60, n: int = 14, m: int = 30, one_sided: float = 0.5):
@@ -116,3 +116,24 @@ def test_bad_input_is_refused():
         solve_qps(h, g, gmat, hi, lo - 2)
     with pytest.raises(ValueError, match="shapes"):
         solve_qps(h[:, :3, :3], g, gmat, lo, hi)
+
+
+def test_admm_fall_back_converges_to_the_active_set_answer():
+    """The two QP methods of the fast DMPC, independent algorithms, on the same QPs."""
+    h, g, gmat, lo, hi = random_qps(7, r=40)
+    x_as, _, status, _ = solve_qps(h, g, gmat, lo, hi)
+    assert np.all(status == OPTIMAL)
+    x, z, y, its = admm_qps(h, g, gmat, lo, hi, 0.0, rho=1.0, iterations=20000,
+                            eps_abs=1e-9, eps_rel=1e-9)
+    assert its.max() < 20000
+    np.testing.assert_allclose(x, x_as, atol=1e-5)
+
+
+def test_admm_on_infeasible_rows_returns_a_violating_compromise():
+    h = np.eye(3)[None]
+    gmat = np.array([[[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]])    # x0 >= 0.5 and x0 <= -0.2
+    lo = np.array([[-1, -1, -1, 0.5, -np.inf]], dtype=float)
+    hi = np.array([[1, 1, 1, np.inf, -0.2]], dtype=float)
+    x, _, _, its = admm_qps(h, np.zeros((1, 3)), gmat, lo, hi, 0.0)
+    assert its[0] == 30 and np.all(np.isfinite(x))
+    assert -0.2 < x[0, 0] < 0.5            # between the two rows it cannot keep
