@@ -111,7 +111,7 @@ class PlannerConfig:
     # eta of Alg. 1, relative to the plan's highest component peak density (see
     # macro.estimation.outlier_threshold): a robot below it is an outlier.
     outlier_threshold: float = 1e-3
-    min_component_weight: float = 5e-3  # lighter planned components fold into neighbours
+    min_component_weight: float = 0.02  # lighter planned components fold into neighbours
     transport_radius: float | None = None  # metres; None: derived from v_max and the step
     macro_step: float | None = None        # seconds of simulated time per macro step
 
