@@ -242,16 +242,8 @@ def solve_qps(h, g, gmat, lo, hi, *, tol: float = 1e-9, max_iter: int | None = N
     ``INFEASIBLE`` or ``ITERATION_LIMIT`` (``x`` then holds the last iterate);
     iterations : (R,) active-set changes.
     """
-    h = np.ascontiguousarray(h, dtype=float)
-    g = np.ascontiguousarray(g, dtype=float)
-    gmat = np.ascontiguousarray(gmat, dtype=float)
+    h, g, gmat, lo, hi = _checked(h, g, gmat, lo, hi)
     r, n = g.shape
-    lo = np.ascontiguousarray(np.broadcast_to(lo, (r, n + gmat.shape[1])), dtype=float)
-    hi = np.ascontiguousarray(np.broadcast_to(hi, (r, n + gmat.shape[1])), dtype=float)
-    if h.shape != (r, n, n) or gmat.shape[0] != r or gmat.shape[2] != n:
-        raise ValueError(f"inconsistent QP shapes: h {h.shape}, g {g.shape}, G {gmat.shape}")
-    if np.any(lo > hi):
-        raise ValueError("a row's lower bound exceeds its upper bound")
     x = np.empty((r, n))
     y = np.zeros((r, n + gmat.shape[1]))
     status = np.empty(r, dtype=np.int64)
@@ -333,13 +325,9 @@ def admm_qps(h, g, gmat, lo, hi, y, *, rho: float = 10.0, sigma: float = 1e-6,
     Returns ``x (R, n)``, ``z (R, n + m)`` (the clipped row values), ``y`` and the
     iterations of each QP.
     """
-    h = np.ascontiguousarray(h, dtype=float)
-    g = np.ascontiguousarray(g, dtype=float)
-    gmat = np.ascontiguousarray(gmat, dtype=float)
+    h, g, gmat, lo, hi = _checked(h, g, gmat, lo, hi)
     r, n = g.shape
-    shape = (r, n + gmat.shape[1])
-    lo = np.ascontiguousarray(np.broadcast_to(lo, shape), dtype=float)
-    hi = np.ascontiguousarray(np.broadcast_to(hi, shape), dtype=float)
+    shape = lo.shape
     y = np.array(np.broadcast_to(y, shape), dtype=float)
     kinv = np.linalg.inv(h + (sigma + rho) * np.eye(n) + rho * (gmat.transpose(0, 2, 1) @ gmat))
     x = np.zeros((r, n))
@@ -349,3 +337,20 @@ def admm_qps(h, g, gmat, lo, hi, y, *, rho: float = 10.0, sigma: float = 1e-6,
                 float(sigma), float(alpha), int(iterations), int(check_every), float(eps_abs),
                 float(eps_rel))
     return x, z, y, its
+
+
+def _checked(h, g, gmat, lo, hi):
+    """The QP data of :func:`solve_qps` and :func:`admm_qps` as contiguous float arrays,
+    the bounds broadcast to ``(R, n + m)``; inconsistent shapes or crossed bounds refused."""
+    h = np.ascontiguousarray(h, dtype=float)
+    g = np.ascontiguousarray(g, dtype=float)
+    gmat = np.ascontiguousarray(gmat, dtype=float)
+    r, n = g.shape
+    if h.shape != (r, n, n) or gmat.ndim != 3 or gmat.shape[0] != r or gmat.shape[2] != n:
+        raise ValueError(f"inconsistent QP shapes: h {h.shape}, g {g.shape}, G {gmat.shape}")
+    shape = (r, n + gmat.shape[1])
+    lo = np.ascontiguousarray(np.broadcast_to(lo, shape), dtype=float)
+    hi = np.ascontiguousarray(np.broadcast_to(hi, shape), dtype=float)
+    if np.any(lo > hi):
+        raise ValueError("a row's lower bound exceeds its upper bound")
+    return h, g, gmat, lo, hi

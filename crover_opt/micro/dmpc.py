@@ -112,8 +112,10 @@ class ExactDMPC:
         signature = ([x0, ref, u_prev, orca_n, orca_b, obs_n, obs_b, x, u],
                      [x, u, ca.mmax(ca.vertcat(s_orca, ca.vec(s_obs)))])
         self._fn = self._compiled(opti, signature, self.hessian)
-        self._fn_exact = (self._fn if self.hessian == "exact"
-                          else self._compiled(opti, signature, "exact"))
+        # The exact-Hessian re-solve of a failed Gauss-Newton solve, compiled when first
+        # needed (most controllers never need it).
+        self._opti, self._signature = opti, signature
+        self._fn_exact = self._fn if self.hessian == "exact" else None
         self._guess_x: np.ndarray | None = None
         self._guess_u: np.ndarray | None = None
         self._u_prev = model.hover_input()
@@ -189,9 +191,11 @@ class ExactDMPC:
         xs, us, slack = self._fn(*args)
         success = bool(self._fn.stats().get("success", False))
         fallback = False
-        if not success and self._fn_exact is not self._fn:
+        if not success and self.hessian != "exact":
             # The Gauss-Newton steps did not converge (large tracking residuals make the
             # dropped curvature matter): the exact Hessian answers instead, counted.
+            if self._fn_exact is None:
+                self._fn_exact = self._compiled(self._opti, self._signature, "exact")
             xs, us, slack = self._fn_exact(*args)
             success = bool(self._fn_exact.stats().get("success", False))
             fallback = True

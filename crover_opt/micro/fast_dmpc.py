@@ -94,13 +94,13 @@ class FastDMPC:
         model, n = self.model, self.cfg.horizon
         r, nx, nu = len(x0), model.n_x, model.n_u
         nb = self._blocking.shape[1]
+        if model.name == "differential_drive":
+            substeps = int(model.params.get("substeps", 4))
+            return unicycle_rollout(x0, u, model.dt, substeps, self._block_of_step, nb // nu)
         xs = np.empty((r, n + 1, nx))
         xs[:, 0] = x0
         sens = np.zeros((r, nx, nb))
         state_sens = np.empty((r, n, nx, nb))
-        if model.name == "differential_drive":
-            substeps = int(model.params.get("substeps", 4))
-            return unicycle_rollout(x0, u, model.dt, substeps, self._block_of_step, nb // nu)
         step, jac = self._mapped(r)
         for k in range(n):
             a, b = jac(xs[:, k].T, u[:, k].T)
@@ -218,8 +218,8 @@ class FastDMPC:
             if self._dual is not None and self._dual.shape == y.shape:
                 y_b = self._dual[bound]
             x_b, _, y_b, its = admm_qps(
-                h[bound], g[bound], gmat[bound], np.broadcast_to(lo, y.shape)[bound],
-                hi[bound], y_b, rho=self.rho, sigma=self.sigma, alpha=self.alpha,
+                h[bound], g[bound], gmat[bound], lo[bound], hi[bound], y_b, rho=self.rho,
+                sigma=self.sigma, alpha=self.alpha,
                 iterations=self.iterations, check_every=self.check_every,
                 eps_abs=self.eps_abs, eps_rel=self.eps_rel)
             x[bound], y[bound] = x_b, y_b

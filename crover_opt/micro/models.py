@@ -21,7 +21,7 @@ import numba
 import numpy as np
 
 __all__ = ["RobotModel", "differential_drive", "ackermann", "quadrotor", "model_for_robot",
-           "unicycle_step", "unicycle_rollout"]
+           "unicycle_rollout"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,53 +128,19 @@ def differential_drive(*, radius: float, v_max: float, omega_max: float, dt: flo
         params={"omega_max": omega_max, "substeps": substeps, **params})
 
 
-def unicycle_step(states, inputs, dt: float, substeps: int):
-    """The differential-drive RK4 step and its Jacobians in closed form, vectorised.
+def unicycle_rollout(states, inputs, dt: float, substeps: int, block_of_step, n_blocks: int):
+    """The differential-drive RK4 rollout over a horizon, for the fast DMPC, with the
+    sensitivities of the states to the move-blocked inputs, in closed form.
 
-    With ``theta' = omega`` constant over the step, RK4 integrates ``theta`` exactly and each
+    With ``theta' = omega`` constant over a step, RK4 integrates ``theta`` exactly and each
     substep's ``x, y`` increments are Simpson's rule on ``v cos(theta), v sin(theta)``:
     over ``S`` substeps of ``h = dt / S``,
 
         dx = v h / 6 sum_q c_q cos(theta + omega h q / 2),  q = 0..2S,  c = 1, 4, 2, 4, ..., 4, 1
 
-    (``dy`` with ``sin``).  This is the same map as :attr:`RobotModel.step` of
-    :func:`differential_drive` (to rounding; tested), at numpy speed for a whole swarm.
-
-    Returns ``x_next (R, 3)``, ``A (R, 3, 3)``, ``B (R, 3, 2)``.
-    """
-    x = np.asarray(states, dtype=float)
-    u = np.asarray(inputs, dtype=float)
-    h = dt / substeps
-    q = np.arange(2 * substeps + 1)
-    c = np.where(q % 2 == 1, 4.0, 2.0)
-    c[0] = c[-1] = 1.0
-    c *= h / 6
-    tq = h * q / 2                                               # (Q,)
-    phase = x[:, 2:3] + u[:, 1:2] * tq                           # (R, Q)
-    cos_p, sin_p = np.cos(phase), np.sin(phase)
-    cos_sum = cos_p @ c
-    sin_sum = sin_p @ c
-    v = u[:, 0]
-    dx, dy = v * cos_sum, v * sin_sum
-    nxt = np.c_[x[:, 0] + dx, x[:, 1] + dy, x[:, 2] + u[:, 1] * dt]
-    r = len(x)
-    a = np.zeros((r, 3, 3))
-    a[:, 0, 0] = a[:, 1, 1] = a[:, 2, 2] = 1.0
-    a[:, 0, 2] = -dy
-    a[:, 1, 2] = dx
-    b = np.zeros((r, 3, 2))
-    b[:, 0, 0] = cos_sum
-    b[:, 1, 0] = sin_sum
-    b[:, 0, 1] = -v * (sin_p @ (c * tq))
-    b[:, 1, 1] = v * (cos_p @ (c * tq))
-    b[:, 2, 1] = dt
-    return nxt, a, b
-
-
-
-def unicycle_rollout(states, inputs, dt: float, substeps: int, block_of_step, n_blocks: int):
-    """The differential-drive rollout of :func:`unicycle_step` over a horizon, for the
-    fast DMPC, with the sensitivities of the states to the move-blocked inputs.
+    (``dy`` with ``sin``): the same map as :attr:`RobotModel.step` of
+    :func:`differential_drive` (to rounding; tested with its Jacobians), whose step
+    Jacobian is ``A = I + [0 0 -dy; 0 0 dx; 0 0 0]``.
 
     Parameters
     ----------
@@ -184,8 +150,8 @@ def unicycle_rollout(states, inputs, dt: float, substeps: int, block_of_step, n_
     n_blocks : number of input blocks
 
     Returns ``xs (R, N + 1, 3)`` and ``d x_{k+1} / d u_blocks`` as ``(R, N, 3, 2 n_blocks)``,
-    built by ``S_{k+1} = A_k S_k + B_k E_k`` with the closed-form ``A_k, B_k`` of
-    :func:`unicycle_step` (one compiled loop per robot, the robots over the cores).
+    built by ``S_{k+1} = A_k S_k + B_k E_k`` (one compiled loop per robot, the robots over
+    the cores).
     """
     x0 = np.ascontiguousarray(states, dtype=float)
     u = np.ascontiguousarray(inputs, dtype=float)
