@@ -72,6 +72,23 @@ def test_pdf_matches_scipy_and_integrates_to_one():
     assert mass == pytest.approx(1.0, abs=1e-6)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_mahalanobis_matches_explicit_inverse(dim):
+    """Against ``d^T Sigma^-1 d`` with numpy's inverse, for points near and 100 m away
+    from thin components (the GCs' scale against the map's)."""
+    rng = np.random.default_rng(dim)
+    k = 7
+    a = rng.normal(size=(k, dim, dim)) * 0.3
+    covs = a @ np.swapaxes(a, 1, 2) + 0.01 * np.eye(dim)
+    means = rng.normal(size=(k, dim)) * 50
+    g = GaussianMixture(np.full(k, 1 / k), means, covs)
+    pts = np.concatenate([means + rng.normal(size=(k, dim)) * 0.1,
+                          rng.normal(size=(40, dim)) * 100])
+    diff = pts[:, None, :] - means[None]
+    ref = np.einsum("nki,kij,nkj->nk", diff, np.linalg.inv(covs), diff)
+    np.testing.assert_allclose(g.mahalanobis(pts) ** 2, ref, rtol=1e-10)
+
+
 def test_sampling_moments_within_four_sigma():
     g = GaussianMixture([0.25, 0.75], [[0, 0], [4, -2]], [np.diag([1.0, 2.0]), np.eye(2)])
     n = 200_000
