@@ -126,14 +126,15 @@ def execute(spec: RunSpec, out, *, scenario=None, progress: bool = False,
     ``scenario`` (already loaded from ``spec``) saves loading it twice; ``command`` is the
     command line recorded in metrics.json (default: this process's).
     """
+    import sys
+
     from .baselines import run_method
-    from .provenance import provenance
     from .sim.record import write_run
 
     scenario = scenario or spec.load_scenario()
-    origin = provenance(command)    # taken before the run: the code that makes it
+    # The closed loop records the provenance when it starts; only the command is ours.
     run = run_method(scenario, spec.method, spec.loop_config(scenario, progress=progress))
-    run.metrics.update(origin)
+    run.metrics["command"] = list(command) if command is not None else list(sys.argv)
     if out is not None:
         run.files = write_run(run, out, picture=spec.picture)
     return run

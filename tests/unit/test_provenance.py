@@ -27,3 +27,29 @@ def test_run_records_the_provenance_of_its_start(monkeypatch):
     monkeypatch.setattr(crover_opt.provenance, "provenance", provenance)
     run = run_closed_loop(load_scenario("uav_lab", robots=3), LoopConfig(max_macro_steps=1))
     assert moved and run.metrics["git_commit"] == "before"
+
+
+def test_execute_keeps_the_start_provenance_and_records_its_command(monkeypatch):
+    """``execute`` adds only the command line to what the closed loop took at its start."""
+    from crover_opt.runspec import RunSpec, execute
+
+    moved = []
+    advance = SimulatedSwarm.advance
+
+    def advance_and_note(self, u):
+        moved.append(1)
+        advance(self, u)
+
+    def provenance(command=None):
+        return {"version": "test", "git_commit": "after" if moved else "before",
+                "git_dirty": False, "command": ["from the loop"]}
+
+    import crover_opt.provenance
+
+    monkeypatch.setattr(SimulatedSwarm, "advance", advance_and_note)
+    monkeypatch.setattr(loop, "provenance", provenance, raising=False)
+    monkeypatch.setattr(crover_opt.provenance, "provenance", provenance)
+    run = execute(RunSpec("uav_lab", robots=3, max_macro_steps=1), None,
+                  command=["crover", "run", "uav_lab"])
+    assert moved and run.metrics["git_commit"] == "before"
+    assert run.metrics["command"] == ["crover", "run", "uav_lab"]
