@@ -67,6 +67,7 @@ from .sampling import (
     SampledPathGuidance,
     assign,
     gaussian_record,
+    locate_on_polyline,
     rrt_star_path,
     sample_targets,
     swarm_goal,
@@ -440,9 +441,8 @@ class FormationGuidance(SampledPathGuidance):
         pts = self.path.points
         seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         cum = np.concatenate([[0.0], np.cumsum(seg)])
-        s = float(np.clip(s, 0.0, cum[-1]))
-        k = int(np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1))
-        lam = (s - cum[k]) / seg[k] if seg[k] > 0 else 0.0
+        k, lam = locate_on_polyline(cum, seg, s)
+        k, lam = int(k), float(lam)
         direction = pts[k + 1] - pts[k]
         return pts[k] + lam * direction, math.atan2(direction[1], direction[0])
 

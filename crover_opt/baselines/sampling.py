@@ -35,7 +35,7 @@ import shapely
 __all__ = ["FreeSpace", "SampledPathGuidance", "Tree", "RRTStarConfig", "SampledPath",
            "grow_rrt_star",
            "rrt_star_path", "shortcut", "sample_targets", "swarm_goal", "assign",
-           "gaussian_record"]
+           "gaussian_record", "locate_on_polyline"]
 
 
 class FreeSpace:
@@ -289,6 +289,20 @@ class RRTStarConfig:
     step: float | None = None
     goal_bias: float = 0.05
     gamma: float | None = None
+
+
+def locate_on_polyline(cum, seg, arc):
+    """Where arc lengths ``arc`` fall on a polyline: segment ``k`` and fraction ``lam``.
+
+    ``cum`` (M,) are the cumulative lengths at the corners (``cum[0] = 0``), ``seg`` (M-1,)
+    the segments' lengths; ``arc`` is clipped to ``[0, cum[-1]]``; a zero-length segment
+    gives ``lam = 0``.  The point is ``p[k] + lam (p[k+1] - p[k])`` (FC's reference path,
+    Tube RRT*'s centre line).
+    """
+    arc = np.clip(np.asarray(arc, dtype=float), 0.0, cum[-1])
+    k = np.clip(np.searchsorted(cum, arc, side="right") - 1, 0, len(seg) - 1)
+    lam = np.divide(arc - cum[k], seg[k], out=np.zeros_like(arc), where=seg[k] > 0)
+    return k, lam
 
 
 @dataclass(frozen=True)

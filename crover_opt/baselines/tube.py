@@ -73,6 +73,7 @@ from .sampling import (
     assign,
     gaussian_record,
     grow_rrt_star,
+    locate_on_polyline,
     sample_targets,
     swarm_goal,
 )
@@ -300,11 +301,7 @@ class TubeGuidance(SampledPathGuidance):
     def tube_points(self, arc, fraction) -> np.ndarray:
         """Points at arc lengths ``arc`` (N,) of the centre line, lateral ``fraction`` (N,)
         of the (squeezed) cross-section, ``(N, 2)``; clipped to the tube's two ends."""
-        arc = np.clip(np.asarray(arc, dtype=float), 0.0, self.length)
-        k = np.clip(np.searchsorted(self._cum, arc, side="right") - 1, 0,
-                    len(self._cum) - 2)
-        seg = self._cum[k + 1] - self._cum[k]
-        lam = np.divide(arc - self._cum[k], seg, out=np.zeros_like(arc), where=seg > 0)
+        k, lam = locate_on_polyline(self._cum, np.diff(self._cum), arc)
         f = np.asarray(fraction, dtype=float)
         a = self._mids[k] + (f * self._width[k])[:, None] * self._normals[k]
         b = self._mids[k + 1] + (f * self._width[k + 1])[:, None] * self._normals[k + 1]

@@ -171,3 +171,28 @@ def test_sample_targets_are_in_the_target_area_apart_and_visible(space_of):
     lines = shapely.linestrings(np.stack([np.broadcast_to(origin, pts.shape), pts], axis=1))
     union = shapely.union_all([o.to_shapely() for o in sc.obstacles])
     assert np.all(shapely.distance(lines, union) >= radius - 1e-9)
+
+
+def test_locate_on_polyline_against_walking_the_corners():
+    """Segment and fraction against a brute-force walk along the corners, with a
+    zero-length segment and arcs beyond both ends."""
+    from crover_opt.baselines.sampling import locate_on_polyline
+
+    pts = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 0.0], [3.0, 4.0], [0.0, 8.0]])
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    arcs = np.linspace(-1.0, cum[-1] + 1.0, 97)
+    k, lam = locate_on_polyline(cum, seg, arcs)
+    got = pts[k] + lam[:, None] * (pts[k + 1] - pts[k])
+    for a, g in zip(arcs, got, strict=True):
+        left, p = float(np.clip(a, 0.0, cum[-1])), pts[0]
+        for i in range(len(seg)):
+            if seg[i] == 0:
+                continue
+            step = min(left, seg[i])
+            p = pts[i] + step / seg[i] * (pts[i + 1] - pts[i])
+            left -= step
+            if left <= 0:
+                break
+        np.testing.assert_allclose(g, p, atol=1e-12)
+    assert np.all((lam >= 0) & (lam <= 1))
