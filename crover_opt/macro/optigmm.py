@@ -48,6 +48,14 @@ PHASE_ONE_MARGIN = 2e-6
 MAX_STEP_HALVINGS = 20
 # Penalty of the slacks when the problem has no feasible point (normalised cost units).
 ELASTIC_PENALTY = 1e3
+# An optimality step that lowers the objective by less than this fraction of the flow-cost
+# range ends the SCP (beside Alg. 2's ||F* - F_hat|| < eta).  Swept over 265 macro states of
+# seven runs (scripts/optigmm_tolerance_sweep.py, docs/design-notes.md "OptiGMM"): 1e-9 gave
+# 4.8 iterations per state on average and up to 50 (proximal crawls between tied paths),
+# 1e-6 gives 3.1 and at most 22 with the objective at most 5.3e-5 (relative) above a
+# 300-iteration reference; 1e-5 would cut the crawls to 6 iterations but costs up to 7.6e-4,
+# too close to the 1 % of the Ipopt cross-check's claim.
+OBJECTIVE_TOL = 1e-6
 # Clarabel's gap and feasibility tolerances for the QP (28).
 QP_TOLERANCE = 1e-11
 # A start whose weights exceed their (9h) bound by more than this goes through phase one
@@ -207,7 +215,7 @@ def solve_optigmm(problem: MacroProblem, *, tau: float = 1e-2, gamma: float = 1.
                   eta: float = 1e-3, max_iterations: int = 50, solver: str = "clarabel",
                   initial_flows: np.ndarray | None = None,
                   warm_start: tuple[FlowPaths, np.ndarray] | None = None,
-                  max_phase_one: int = 50, objective_tol: float = 1e-9,
+                  max_phase_one: int = 50, objective_tol: float = OBJECTIVE_TOL,
                   phase_one_only: bool = False) -> OptiGMMResult:
     """OptiGMM (Alg. 2) on problem (P); never raises for an infeasible or failed QP.
 

@@ -262,6 +262,18 @@ def test_optigmm_answer_is_a_kkt_point():
     assert kkt["max_cvar_violation"] == 0.0
 
 
+@pytest.mark.parametrize("alpha", [0.05, 0.3])
+def test_objective_stop_costs_less_than_its_stated_accuracy(alpha):
+    """The default objective stop (OBJECTIVE_TOL) against no objective stop and 400
+    iterations: at most 1e-4 relative above, the bound its choice states."""
+    problem = wall_problem(alpha)
+    default = solve_optigmm(problem)
+    reference = solve_optigmm(problem, objective_tol=0.0, max_iterations=400)
+    assert default.max_cvar_violation == 0.0
+    assert default.objective - reference.objective <= 1e-4 * abs(reference.objective)
+    assert default.iterations <= reference.iterations
+
+
 def test_smaller_alpha_keeps_the_swarm_farther_from_the_wall():
     distances = []
     for alpha in (0.3, 0.1, 0.03):
