@@ -238,7 +238,7 @@ class SwarmController:
                 report.hessian_fallbacks += sol.fallback
                 # A failed solve or a row the robot cannot keep: brake (the safe action).
                 if not np.isfinite(sol.slack) or (sol.slack > 1e-3 and self.cfg.hard_safety):
-                    u[i] = self.model.hover_input()
+                    u[i] = self._brake(x[i], sol)
                     failed[i] = True
         t4 = time.perf_counter()
         if not self.cfg.hard_safety:
@@ -260,8 +260,12 @@ class SwarmController:
                 pair_margin=self.pair_margin)
             failed |= empty
             report.filtered = int(changed.sum())
-            if self.solver == "fast":    # the next plan starts from the applied input
+            # The next plan starts from the applied input.
+            if self.solver == "fast":
                 self._fast.u_prev[:] = u
+            else:
+                for ctl, applied in zip(self._exact, u, strict=True):
+                    ctl.applied(applied)
         elif caps.first_move_filter == "speed_scaling":
             if self.cfg.recovery and caps.recovery:
                 report.recoveries = self._recover(x, u, references, active)
@@ -288,6 +292,22 @@ class SwarmController:
                             filter=t5 - t4)
         return u, report
 
+
+    def _brake(self, state, sol) -> np.ndarray:
+        """The exact DMPC's answer replaced after a failed solve or a row it cannot keep.
+
+        A robot that stands still at its hover input (differential drive, Ackermann) holds
+        it.  A quadrotor at hover thrust keeps its tilt and accelerates (measured on
+        uav_lab, exact DMPC: hover inputs took robots from 0.15 to 0.8 m/s in three steps
+        and into contact), so there the least-violating answer (a row it cannot keep) or
+        the braking law (a failed solve) goes to the braking filter, which takes the least
+        blend toward the brake that keeps the hard rows, as for the fast DMPC.
+        """
+        if self.model.capabilities.first_move_filter != "braking" or not self.cfg.hard_safety:
+            return self.model.hover_input()
+        if np.isfinite(sol.slack):
+            return sol.u
+        return self.model.braking_input(state)[0]
 
     def _keep_right(self, p, velocities, references, close, active):
         """The right-hand rule of deadlocks (``ControlConfig.detour_angle``): the references

@@ -175,6 +175,11 @@ class ExactDMPC:
             b_out[:k] = np.asarray(offset)[order]
         return n_out, b_out
 
+    def applied(self, u) -> None:
+        """The input the robot actually applied (after the safety filter): the next solve's
+        rate term ``r_d |u_0 - u_prev|^2`` starts from it, not from this solve's answer."""
+        self._u_prev = np.array(u, dtype=float)
+
     def solve(self, state, reference, *, orca=None, obstacles=None) -> DMPCSolution:
         """One DMPC solve.
 

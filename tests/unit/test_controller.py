@@ -128,3 +128,45 @@ def test_no_recovery_when_disabled_and_reversing_stays_safe():
         u, _ = ctl.step(x, np.zeros((1, 2)), ref)
         x = np.asarray(model.step(x[0], u[0])).T
         assert -0.3 + model.radius <= x[0, 0] <= 0.3 - model.radius + 1e-9
+
+
+def _quadrotor_answering(slack, answer):
+    """One quadrotor (exact DMPC), tilted 0.3 rad and moving at 0.2 m/s, whose DMPC answers
+    ``answer`` with ``slack``; no neighbours or walls, so the braking filter has no rows."""
+    from crover_opt.micro.controller import ControlConfig
+    from crover_opt.micro.dmpc import DMPCSolution
+
+    model = model_for_robot(load_robot("quadrotor"), dt=0.1)
+    ctl = SwarmController(model, 1, [], config=ControlConfig(solver="exact"))
+    x = model.initial_state([0.0, 0.0])
+    x[3], x[7] = 0.2, 0.3          # v_x, pitch: hover thrust accelerates it along +x
+    n = ctl.horizon
+
+    def solve(state, reference, **rows):
+        return DMPCSolution(np.asarray(answer, float), np.tile(state, (n + 1, 1)),
+                            np.tile(answer, (n, 1)), slack, True, 0.0)
+
+    ctl._exact[0].solve = solve
+    u, report = ctl.step(x[None], x[None, 3:5], np.zeros((1, n, 2)))
+    return model, ctl, x, u[0], report
+
+
+def test_exact_dmpc_quadrotor_is_not_given_hover_thrust_after_a_violated_row():
+    """uav_lab with the exact DMPC: replacing a violated-row answer by hover thrust held
+    the tilt, took quadrotors to 0.8 m/s and into contact (min d_ij -0.121 m).  The
+    least-violating answer goes to the braking filter instead (as for the fast DMPC), and
+    the next solve's rate term starts from the applied input."""
+    answer = np.array([0.2, 0.1, -1.0, 0.0])
+    model, ctl, x, u, report = _quadrotor_answering(0.5, answer)
+    np.testing.assert_array_equal(u, answer)
+    assert report.failures == 1                          # still counted
+    np.testing.assert_array_equal(ctl._exact[0]._u_prev, u)
+
+
+def test_exact_dmpc_quadrotor_brakes_after_a_failed_solve():
+    model, ctl, x, u, report = _quadrotor_answering(np.inf, np.zeros(4))
+    np.testing.assert_allclose(u, model.braking_input(x)[0])
+    assert report.failures == 1
+    # The braking law tilts back (hover thrust would hold the pitch and accelerate).
+    braked, held = (np.asarray(model.step(x, v)).ravel() for v in (u, model.hover_input()))
+    assert braked[7] < x[7] and braked[3] < held[3]
