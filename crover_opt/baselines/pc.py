@@ -48,10 +48,12 @@ COVER_CELL = None
 # whose goal is behind them; with 32 the robots slide round (scenario1, 25 robots).
 CIRCLE_SIDES = 32
 # Price per metre of violating the robot-robot rows, and the obstacle rows (the DMPC's soft
-# collision constraints, micro/fast_dmpc.py).  Measured on scenario1 with 25 robots (one
-# seed each): 10-300 let robots drive through the circles (min d_io -16 m); 1000 and 3000
-# keep them out (min d_io 0.03 m) with 92 and 96 % arriving in 400 s and touching pairs
-# (min d_ij -0.011 and -0.005 m); 10000 left 12 % stalled against circles.
+# collision constraints, micro/fast_dmpc.py).  Measured with the Bug2 rule on scenario1,
+# 25 robots, start seeds 0-2 (scripts/pc_weight_sweep.py): 300 lets robots drive through
+# the circles (min d_io -16.5 m); 1000, 3000 and 10000 keep them out (min d_io 0.031 m)
+# and all 9 runs arrive, but 1000 and 10000 let pairs touch (worst min d_ij -0.036 and
+# -0.009 m); 3000 keeps them apart (0.015 m).  The paper's PC is safe at 25 robots and
+# loses safety from 250 on (Table II): 3000 is the price that reproduces the former.
 SOFT_COLLISION_WEIGHT = 3000.0
 # Seconds between re-plans of the straight-line references.
 REPLAN_PERIOD = 1.0
