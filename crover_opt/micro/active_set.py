@@ -60,6 +60,24 @@ def serial_blas():
         yield
 
 
+# Below this length a dot product is summed term by term, in order: what OpenBLAS's ddot
+# (numba's ``@`` on vectors) does for fewer than 16 terms (its vector kernel takes blocks
+# of 16), so the answers are the same to the bit without a BLAS call per row and
+# iteration (docs/perf_control_step.md, "The crowd"; tests/unit/test_active_set.py).
+SEQUENTIAL_DOT = 16
+
+
+@numba.njit(cache=True, inline="always")
+def _dot(a, b):
+    """``a @ b`` of two vectors: by a plain loop for short ones (see SEQUENTIAL_DOT)."""
+    if a.shape[0] >= SEQUENTIAL_DOT:
+        return a @ b
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
 @numba.njit(cache=True)
 def _row_normal(gmat, j, side, out):
     """The normal ``a`` of one-sided row ``a x >= b``: row ``j`` of ``C`` (box rows first),
@@ -138,10 +156,10 @@ def _solve_one(H, g, gmat, lo, hi, x, y, tol, max_iter):
     # x = -H^-1 g = -J J^T g
     w = J.T @ g
     for i in range(n):
-        x[i] = -(J[i] @ w)
+        x[i] = -_dot(J[i], w)
     norms = np.ones(m)
     for j in range(gmat.shape[0]):
-        norms[n + j] = math.sqrt(gmat[j] @ gmat[j])   # 0: a padding row (0 x <= b)
+        norms[n + j] = math.sqrt(_dot(gmat[j], gmat[j]))   # 0: a padding row (0 x <= b)
 
     R = np.zeros((n, n))
     u = np.zeros(n + 1)
@@ -159,7 +177,7 @@ def _solve_one(H, g, gmat, lo, hi, x, y, tol, max_iter):
         for j in range(m):
             if norms[j] == 0.0:
                 continue
-            v = x[j] if j < n else gmat[j - n] @ x
+            v = x[j] if j < n else _dot(gmat[j - n], x)
             if v < lo[j] and not is_active[2 * j]:
                 s = (v - lo[j]) / norms[j]
                 if s < worst:
@@ -179,11 +197,19 @@ def _solve_one(H, g, gmat, lo, hi, x, y, tol, max_iter):
             iterations += 1
             if iterations > max_iter:
                 return ITERATION_LIMIT, iterations
-            for i in range(n):
-                s = 0.0
-                for k in range(n):
-                    s += J[k, i] * a_p[k]
-                d[i] = s
+            if row < n:
+                # a box row, a_p = +-e_row: the sum below has one nonzero term, so it is
+                # that term exactly (an exact zero stays +0, as 0.0 + (-0.0) is)
+                sign = 1.0 if side == 0 else -1.0
+                for i in range(n):
+                    s = sign * J[row, i]
+                    d[i] = s if s != 0.0 else 0.0
+            else:
+                for i in range(n):
+                    s = 0.0
+                    for k in range(n):
+                        s += J[k, i] * a_p[k]
+                    d[i] = s
             d2 = 0.0
             dn = 0.0
             for i in range(n):
@@ -207,7 +233,7 @@ def _solve_one(H, g, gmat, lo, hi, x, y, tol, max_iter):
             if d2 <= 1e-20 * dn:                 # n_p depends on the active normals
                 t2 = np.inf
             else:
-                t2 = -(a_p @ x - b_p) / (z @ a_p)
+                t2 = -(_dot(a_p, x) - b_p) / _dot(z, a_p)
             t = min(t1, t2)
             if t == np.inf:
                 return INFEASIBLE, iterations
@@ -302,9 +328,9 @@ def _admm_one(h, kinv, g, gmat, lo, hi, x, z, y, rho, sigma, alpha, max_iter, ch
                 for i in range(n):
                     rhs[i] += gmat[j, i] * w
             for i in range(n):
-                x_t[i] = kinv[i] @ rhs
+                x_t[i] = _dot(kinv[i], rhs)
             for j in range(n + m):
-                cx = x_t[j] if j < n else gmat[j - n] @ x_t
+                cx = x_t[j] if j < n else _dot(gmat[j - n], x_t)
                 relaxed = alpha * cx + (1 - alpha) * z[j]
                 z_new = min(max(relaxed + y[j] / rho, lo[j]), hi[j])
                 y[j] += rho * (relaxed - z_new)
@@ -315,13 +341,13 @@ def _admm_one(h, kinv, g, gmat, lo, hi, x, z, y, rho, sigma, alpha, max_iter, ch
         # OSQP's residuals: primal |C x - z|, dual |H x + g + C^T y|.
         primal = scale_p = 0.0
         for j in range(n + m):
-            cx = x[j] if j < n else gmat[j - n] @ x
+            cx = x[j] if j < n else _dot(gmat[j - n], x)
             primal = max(primal, abs(cx - z[j]))
             scale_p = max(scale_p, abs(cx), abs(z[j]))
         dual = scale_d = 0.0
         g_max = 0.0
         for i in range(n):
-            hx = h[i] @ x
+            hx = _dot(h[i], x)
             cty = y[i]
             for j in range(m):
                 cty += gmat[j, i] * y[n + j]

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -49,9 +50,9 @@ def _gauss(diff: np.ndarray, var: float) -> np.ndarray:
     return np.exp(-0.5 * np.sum(diff * diff, axis=-1) / var) / (2 * np.pi * var)
 
 
-def _kde_pairs(x: np.ndarray, h: float, cutoff: float):
+def _kde_pairs(x: np.ndarray, h: float, cutoff: float, tree=None):
     reach = cutoff * np.sqrt(2.0) * h
-    pairs = cKDTree(x).query_pairs(reach, output_type="ndarray")
+    pairs = (cKDTree(x) if tree is None else tree).query_pairs(reach, output_type="ndarray")
     return pairs
 
 
@@ -87,23 +88,25 @@ def _mixture_density(x, weights, means, covs) -> np.ndarray:
 
 
 def attractive_gradient(positions, gmm: GaussianMixture, h: float,
-                        cutoff: float = 5.0) -> np.ndarray:
-    """Gradient of :func:`attractive_potential` in every robot's position, ``(N, 2)``."""
+                        cutoff: float = 5.0, *, tree=None) -> np.ndarray:
+    """Gradient of :func:`attractive_potential` in every robot's position, ``(N, 2)``
+    (``tree``: a ``cKDTree`` of the positions, if one is at hand)."""
     x = np.atleast_2d(np.asarray(positions, dtype=float))
     n = len(x)
     var = 2 * h * h
     grad = np.zeros_like(x)
     # d/dx_i of (1/N) sum_ik N(x_i - x_k; 0, 2h^2 I): each unordered pair appears twice.
     if np.isfinite(cutoff):
-        pairs = _kde_pairs(x, h, cutoff)
+        pairs = _kde_pairs(x, h, cutoff, tree)
     else:
         ii, kk = np.triu_indices(n, 1)
         pairs = np.c_[ii, kk]
     if len(pairs):
-        diff = x[pairs[:, 0]] - x[pairs[:, 1]]
-        g = (_gauss(diff, var) / var)[:, None] * diff
-        np.add.at(grad, pairs[:, 0], -2 * g / n)
-        np.add.at(grad, pairs[:, 1], 2 * g / n)
+        # The numpy expressions of _gauss and np.add.at, compiled (the crowd's millions of
+        # pairs): the same operations in the same order, np.exp kept (numpy's own exp).
+        pairs = np.ascontiguousarray(pairs, dtype=np.int64)
+        diff, arg = _pair_offsets(x, pairs, var)
+        _add_pair_gradient(grad, pairs, diff, np.exp(arg), var, 2 * np.pi * var, n)
     # d/dx_i of -2 sum_ij w_j N(x_i; mu_j, S_j), S_j = Sigma_j + h^2 I.
     s = gmm.covariances + h * h * np.eye(2)
     inv = np.linalg.inv(s)
@@ -113,6 +116,42 @@ def attractive_gradient(positions, gmm: GaussianMixture, h: float,
     dens = gmm.weights * np.exp(-0.5 * maha) / (2 * np.pi * np.sqrt(det))
     grad += 2 * np.einsum("nk,kij,nkj->ni", dens, inv, diff)
     return grad
+
+
+@numba.njit(cache=True)
+def _pair_offsets(x, pairs, var):
+    """``diff = x[i] - x[k]`` per pair and ``-0.5 |diff|^2 / var``, as :func:`_gauss`
+    computes them."""
+    p = len(pairs)
+    diff = np.empty((p, 2))
+    arg = np.empty(p)
+    for a in range(p):
+        d0 = x[pairs[a, 0], 0] - x[pairs[a, 1], 0]
+        d1 = x[pairs[a, 0], 1] - x[pairs[a, 1], 1]
+        diff[a, 0], diff[a, 1] = d0, d1
+        arg[a] = -0.5 * (d0 * d0 + d1 * d1) / var
+    return diff, arg
+
+
+@numba.njit(cache=True)
+def _add_pair_gradient(grad, pairs, diff, expo, var, norm, n):
+    """``np.add.at(grad, i, -2 g / n)`` then ``np.add.at(grad, k, 2 g / n)`` with
+    ``g = (exp / norm / var) diff``: every pair's term in numpy's order (``-2 g / n`` is
+    ``-(2 g / n)`` exactly, so each term is computed once)."""
+    p = len(pairs)
+    term = np.empty((p, 2))
+    for a in range(p):
+        w = expo[a] / norm / var
+        t0 = 2 * (w * diff[a, 0]) / n
+        t1 = 2 * (w * diff[a, 1]) / n
+        term[a, 0], term[a, 1] = t0, t1
+        i = pairs[a, 0]
+        grad[i, 0] += -t0
+        grad[i, 1] += -t1
+    for a in range(p):
+        k = pairs[a, 1]
+        grad[k, 0] += term[a, 0]
+        grad[k, 1] += term[a, 1]
 
 
 def _repulsion_terms(clearance: np.ndarray, k: float, d0: float):
@@ -137,11 +176,14 @@ def repulsive_potential(positions, radius: float, obstacles, cfg: APFConfig) -> 
     return float(total)
 
 
-def repulsive_gradient(positions, radius: float, obstacles, cfg: APFConfig) -> np.ndarray:
-    """Gradient of :func:`repulsive_potential`, ``(N, 2)``; O(N) with the k-d tree."""
+def repulsive_gradient(positions, radius: float, obstacles, cfg: APFConfig, *,
+                       tree=None) -> np.ndarray:
+    """Gradient of :func:`repulsive_potential`, ``(N, 2)``; O(N) with the k-d tree
+    (``tree``: a ``cKDTree`` of the positions, if one is at hand)."""
     x = np.atleast_2d(np.asarray(positions, dtype=float))
     grad = np.zeros_like(x)
-    pairs = cKDTree(x).query_pairs(2 * radius + cfg.influence, output_type="ndarray")
+    tree = cKDTree(x) if tree is None else tree
+    pairs = tree.query_pairs(2 * radius + cfg.influence, output_type="ndarray")
     if len(pairs):
         diff = x[pairs[:, 0]] - x[pairs[:, 1]]
         dist = np.maximum(np.linalg.norm(diff, axis=1), 1e-12)
@@ -242,8 +284,9 @@ def apf_waypoints(positions, mixtures, radius: float, obstacles, cfg: APFConfig,
             x = x + drift[s]
         mean_var = float(gmm.weights @ np.trace(gmm.covariances, axis1=1, axis2=2)) / 2
         psi = cfg.step * np.pi * (h2 + mean_var) ** 2
-        grad = attractive_gradient(x, gmm, cfg.bandwidth, cfg.cutoff) \
-            + repulsive_gradient(x, radius, obstacles, cfg)
+        tree = cKDTree(x)       # one tree for both pair searches (the same pairs)
+        grad = attractive_gradient(x, gmm, cfg.bandwidth, cfg.cutoff, tree=tree) \
+            + repulsive_gradient(x, radius, obstacles, cfg, tree=tree)
         move = -psi * grad
         length = np.linalg.norm(move, axis=1, keepdims=True)
         move *= np.minimum(1.0, cfg.max_step / np.maximum(length, 1e-300))

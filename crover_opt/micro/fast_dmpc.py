@@ -28,6 +28,9 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 from .active_set import OPTIMAL, admm_qps, serial_blas, solve_qps
 from .dmpc import DMPCConfig
@@ -199,17 +202,19 @@ class FastDMPC:
             m = self._rows_needed(orca[0], r, cfg.max_orca)
             c, b = self._padded(orca, r, m)
             # n . (p_1 - p_0) / dt <= b  ->  n . P_0 du / dt <= b - n . (p_bar_1 - p_0) / dt
-            rows.append((c @ psens_b[:, 0]) / model.dt)
+            rows.append(_plane_rows(c, psens_b[:, :1], model.dt,
+                                    lambda: (c @ psens_b[:, 0]) / model.dt))
             slack.append(np.c_[np.full(m, -1.0 / model.dt), np.zeros(m)])
             lo.append(np.full((r, m), -np.inf))
             hi.append(b - (c @ (p_bar[:, 0] - x0[:, :2])[..., None])[..., 0] / model.dt)
         if obstacles is not None and len(obstacles[0]):
             m = self._rows_needed(obstacles[0], r, cfg.max_obstacles)
             c, b = self._padded(obstacles, r, m)
-            rows.append((c[:, None] @ psens_b).reshape(r, n * m, nb))   # (R, N, m, nb)
+            rows.append(_plane_rows(c, psens_b, 1.0,    # (R, N, m, nb) as (R, N m, nb)
+                                    lambda: (c[:, None] @ psens_b).reshape(r, n * m, nb)))
             slack.append(np.c_[np.zeros(n * m), np.full(n * m, -1.0)])
             lo.append(np.full((r, n * m), -np.inf))
-            hi.append((b[:, None, :] - p_bar @ c.transpose(0, 2, 1)).reshape(r, n * m))
+            hi.append(_plane_bounds(b, c, p_bar))
         if np.isfinite(model.speed_step):   # a_max: |v_k - v_{k-1}| <= a_max dt, exactly
             si = model.capabilities.speed_input_index
             sel = (d @ e)[si::nu]                                # (N, nb): speed changes
@@ -234,7 +239,7 @@ class FastDMPC:
             slack.append(np.zeros((n * k_sides, 2)))      # speed bounds stay hard
             lo.append(np.full((r, n * k_sides), -np.inf))
             hi.append((self._speed_bound - xs[:, 1:, vi:vi + 2] @ cn.T).reshape(r, -1))
-        gmat = np.concatenate(rows, axis=1)                    # (R, m_G, nb)
+        gmat = _stacked(rows, r, nb)                           # (R, m_G, nb)
         lo = np.concatenate(lo, axis=1)
         hi = np.concatenate(hi, axis=1)
         if self.soft_collision_weight is not None:
@@ -340,6 +345,105 @@ class FastDMPC:
                       np.ascontiguousarray(normal, dtype=float),
                       np.ascontiguousarray(offset, dtype=float), c, b)
         return c, b
+
+
+# --- the half-plane rows, compiled ------------------------------------------------------
+# numpy's stacked products of the rows, ``c @ P`` with two terms, call BLAS once per small
+# matrix (the crowd: R N of them per step).  OpenBLAS's dgemm sums the two terms as
+# ``fma(c_1, P_1, c_0 P_0)``; with one row (m = 1) the rows' product is summed plainly,
+# ``c_0 P_0 + c_1 P_1``, and the bounds' (a dgemv) as ``fma(p_0, c_0, p_1 c_1)``.  The
+# kernels below do exactly that, and write the rows into the stacked row matrix directly,
+# without the concatenation's copy.  Where neither applies (one column, or a horizon of
+# one step) the numpy expression is kept.  (docs/perf_control_step.md, "The crowd": every output
+# array of captured crowded steps equal; tests/unit/test_fast_dmpc.py.)
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """``a b + c`` rounded once (LLVM's fma: the FMA instruction)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+class _PlaneRows:
+    """Rows ``(c[:, None] @ psens) / scale`` (R, K m, nb), written where they go."""
+
+    def __init__(self, c, psens, scale):
+        self.c, self.psens, self.scale = c, psens, float(scale)
+        self.shape = (len(c), psens.shape[1] * c.shape[1], psens.shape[3])
+
+    def write(self, out):
+        _plane_rows_into(self.c, self.psens, self.scale, out)
+
+
+def _plane_rows(c, psens, scale, numpy_rows):
+    """The rows of half-planes ``c`` (R, m, 2) on the position sensitivities ``psens``
+    (R, K, 2, nb), divided by ``scale``: compiled where numpy's product is a dgemm,
+    else ``numpy_rows()``."""
+    if psens.shape[3] >= 2:
+        return _PlaneRows(c, psens, scale)
+    return numpy_rows()
+
+
+def _plane_bounds(b, c, p_bar):
+    """``(b[:, None, :] - p_bar @ c^T).reshape(R, N m)``: the obstacle rows' bounds."""
+    r, n = p_bar.shape[:2]
+    m = c.shape[1]
+    if n < 2:
+        return (b[:, None, :] - p_bar @ c.transpose(0, 2, 1)).reshape(r, n * m)
+    out = np.empty((r, n * m))
+    _plane_bounds_into(b, c, p_bar, out)
+    return out
+
+
+def _stacked(rows, r: int, nb: int) -> np.ndarray:
+    """``np.concatenate(rows, axis=1)`` of arrays and :class:`_PlaneRows`."""
+    total = sum(block.shape[1] for block in rows)
+    out = np.empty((r, total, nb))
+    at = 0
+    for block in rows:
+        k = block.shape[1]
+        if isinstance(block, _PlaneRows):
+            block.write(out[:, at:at + k])
+        else:
+            out[:, at:at + k] = block
+        at += k
+    return out
+
+
+@numba.njit(cache=True)
+def _plane_rows_into(c, psens, scale, out):
+    r, kk, _, nb = psens.shape
+    m = c.shape[1]
+    for i in range(r):
+        for k in range(kk):
+            for a in range(m):
+                c0, c1 = c[i, a, 0], c[i, a, 1]
+                for j in range(nb):
+                    if m == 1:
+                        v = c0 * psens[i, k, 0, j] + c1 * psens[i, k, 1, j]
+                    else:
+                        v = _fma(c1, psens[i, k, 1, j], c0 * psens[i, k, 0, j])
+                    out[i, k * m + a, j] = v / scale
+
+
+@numba.njit(cache=True)
+def _plane_bounds_into(b, c, p_bar, out):
+    r, n = p_bar.shape[:2]
+    m = c.shape[1]
+    for i in range(r):
+        for k in range(n):
+            p0, p1 = p_bar[i, k, 0], p_bar[i, k, 1]
+            for a in range(m):
+                if m == 1:
+                    v = _fma(p0, c[i, a, 0], p1 * c[i, a, 1])
+                else:
+                    v = _fma(p1, c[i, a, 1], p0 * c[i, a, 0])
+                out[i, k * m + a] = b[i, a] - v
 
 
 @numba.njit(cache=True)

@@ -137,3 +137,24 @@ def test_admm_on_infeasible_rows_returns_a_violating_compromise():
     x, _, _, its = admm_qps(h, np.zeros((1, 3)), gmat, lo, hi, 0.0)
     assert its[0] == 30 and np.all(np.isfinite(x))
     assert -0.2 < x[0, 0] < 0.5            # between the two rows it cannot keep
+
+
+@pytest.mark.parametrize("n", [1, 5, 10, 15, 16, 20])
+def test_short_dots_sum_like_numbas_matmul(n):
+    """``_dot`` (a loop below SEQUENTIAL_DOT terms) equals ``a @ b`` (BLAS ddot) bit for bit."""
+    import numba
+
+    from crover_opt.micro.active_set import _dot
+
+    @numba.njit
+    def both(a, b, out):
+        for k in range(a.shape[0]):
+            out[k, 0] = a[k] @ b[k]
+            out[k, 1] = _dot(a[k], b[k])
+
+    rng = np.random.default_rng(n)
+    a = rng.standard_normal((20000, n))
+    b = rng.standard_normal((20000, n)) * 10.0 ** rng.uniform(-3, 3, (20000, n))
+    out = np.empty((len(a), 2))
+    both(a, b, out)
+    assert np.array_equal(out[:, 0], out[:, 1])

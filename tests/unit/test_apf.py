@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from crover_opt.geometry import Polygon
 from crover_opt.gmm import GaussianMixture
@@ -81,3 +82,28 @@ def test_waypoints_descend_the_potential_toward_a_nearby_mixture():
     # The mean closes more than half its 1.6 m gap (descent on the ISE, not yet a tracker).
     assert np.linalg.norm(path[-1].mean(axis=0)) < 0.5 * np.linalg.norm(path[0].mean(axis=0))
     assert np.all(np.linalg.norm(np.diff(path, axis=0), axis=2) <= 0.3 + 1e-12)
+
+
+def _numpy_pair_gradient(x, pairs, var, n):
+    """The pair part of attractive_gradient as numpy wrote it (before the kernels)."""
+    grad = np.zeros_like(x)
+    diff = x[pairs[:, 0]] - x[pairs[:, 1]]
+    gauss = np.exp(-0.5 * np.sum(diff * diff, axis=-1) / var) / (2 * np.pi * var)
+    g = (gauss / var)[:, None] * diff
+    np.add.at(grad, pairs[:, 0], -2 * g / n)
+    np.add.at(grad, pairs[:, 1], 2 * g / n)
+    return grad
+
+
+def test_compiled_kde_pairs_give_numpys_gradient_to_the_bit():
+    """The compiled pair terms repeat numpy's operations in numpy's order."""
+    from crover_opt.micro.apf import _add_pair_gradient, _pair_offsets
+
+    rng = np.random.default_rng(4)
+    x = rng.uniform(0, 12, (400, 2))
+    pairs = cKDTree(x).query_pairs(5 * np.sqrt(2), output_type="ndarray").astype(np.int64)
+    var, n = 2.0, len(x)
+    grad = np.zeros_like(x)
+    diff, arg = _pair_offsets(x, pairs, var)
+    _add_pair_gradient(grad, pairs, diff, np.exp(arg), var, 2 * np.pi * var, n)
+    assert np.array_equal(grad, _numpy_pair_gradient(x, pairs, var, n))

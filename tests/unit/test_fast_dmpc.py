@@ -148,3 +148,28 @@ def test_padded_rows_keep_numpys_order(ties):
         got_c, got_b = FastDMPC._padded((owner, normal, offset), r, m)
         np.testing.assert_array_equal(got_c, want_c)
         np.testing.assert_array_equal(got_b, want_b)
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 8, 10])
+def test_compiled_plane_rows_equal_numpys_products(m):
+    """The compiled half-plane rows and bounds are numpy's stacked products to the bit
+    (OpenBLAS: the two terms fused or not as its dgemm and dgemv sum them)."""
+    from crover_opt.micro.fast_dmpc import _plane_bounds, _plane_rows, _stacked
+
+    rng = np.random.default_rng(m)
+    r, n, nb = 300, 16, 10
+    ssens = rng.standard_normal((r, n, 3, nb))
+    psens = ssens[:, :, :2]
+    p_bar = rng.standard_normal((r, n + 1, 3))[:, 1:, :2]
+    c = rng.standard_normal((r, m, 2))
+    b = rng.standard_normal((r, m))
+    dt = 0.1
+    head = rng.standard_normal((r, 3, nb))
+    blocks = [head,
+              _plane_rows(c, psens[:, :1], dt, lambda: (c @ psens[:, 0]) / dt),
+              _plane_rows(c, psens, 1.0, lambda: (c[:, None] @ psens).reshape(r, n * m, nb))]
+    expected = np.concatenate([head, (c @ psens[:, 0]) / dt,
+                               (c[:, None] @ psens).reshape(r, n * m, nb)], axis=1)
+    assert np.array_equal(_stacked(blocks, r, nb), expected)
+    assert np.array_equal(_plane_bounds(b, c, p_bar),
+                          (b[:, None, :] - p_bar @ c.transpose(0, 2, 1)).reshape(r, n * m))
