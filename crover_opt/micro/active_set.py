@@ -67,6 +67,14 @@ def serial_blas():
 SEQUENTIAL_DOT = 16
 
 
+# Relative margin of the bound that lets the active set skip a row that certainly holds:
+# far above the rounding of a dot product of a few dozen terms (n u |g| |x|, u = 1.1e-16)
+# and of the path length accumulated over the iterations (max_iter u |x|), so that a row
+# skipped would have been found within its bounds had it been evaluated: the same rows
+# are candidates, the same row is chosen, the same answers.
+_SKIP_MARGIN = 1e-9
+
+
 @numba.njit(cache=True, inline="always")
 def _dot(a, b):
     """``a @ b`` of two vectors: by a plain loop for short ones (see SEQUENTIAL_DOT)."""
@@ -171,13 +179,31 @@ def _solve_one(H, g, gmat, lo, hi, x, y, tol, max_iter):
     r = np.zeros(n)
     q = 0
     iterations = 0
+    # Rows that certainly hold are not evaluated again (see _SKIP_MARGIN): row j's last
+    # value v_ref[j] was taken after path length path_ref[j] of x; since then x moved at
+    # most path - path_ref[j], so g_j x moved at most |g_j| (path - path_ref[j]).
+    v_ref = np.zeros(gmat.shape[0])
+    path_ref = np.full(gmat.shape[0], -np.inf)
+    path = 0.0
+    x_start = math.sqrt(_dot(x, x))
     while True:
         # Step 1: the most violated row (relative to its normal's length).
         worst, p = -tol, -1
+        x_bound = x_start + path          # |x| <= |x_start| + path
         for j in range(m):
             if norms[j] == 0.0:
                 continue
-            v = x[j] if j < n else _dot(gmat[j - n], x)
+            if j < n:
+                v = x[j]
+            else:
+                k = j - n
+                gap = norms[j] * (path - path_ref[k]) * (1.0 + _SKIP_MARGIN) \
+                    + _SKIP_MARGIN * (abs(v_ref[k]) + norms[j] * (x_bound + 1.0))
+                if v_ref[k] - gap >= lo[j] and v_ref[k] + gap <= hi[j]:
+                    continue                  # lo <= g_j x <= hi as computed: not a candidate
+                v = _dot(gmat[k], x)
+                v_ref[k] = v
+                path_ref[k] = path
             if v < lo[j] and not is_active[2 * j]:
                 s = (v - lo[j]) / norms[j]
                 if s < worst:
@@ -240,6 +266,7 @@ def _solve_one(H, g, gmat, lo, hi, x, y, tol, max_iter):
             if t2 < np.inf:
                 for i in range(n):
                     x[i] += t * z[i]
+                path += abs(t) * math.sqrt(_dot(z, z))
             for j in range(q):
                 u[j] -= t * r[j]
             u[q] += t
