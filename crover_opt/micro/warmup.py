@@ -90,12 +90,37 @@ def _compile(closed_form_model) -> None:
     hi = np.full((2, 3), 1.0)
     solve_qps(h, g, gmat, lo, hi)
     admm_qps(h, g, gmat, lo, hi, np.zeros((2, 3)))
+    from .apf import attractive_gradient
     from .fast_dmpc import FastDMPC
 
     FastDMPC._padded((np.array([1, 0, 1]), np.ones((3, 2)), np.array([0.5, 0.2, 0.1])), 2, 2)
+    _compile_rows()
+    from ..gmm import GaussianMixture
+
+    # The APF's pair kernels (the KDE's pairs within reach).
+    attractive_gradient(np.array([[0.0, 0.0], [0.1, 0.0], [0.0, 0.1]]),
+                        GaussianMixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None]), 0.5)
     if closed_form_model is not None:
         from .models import unicycle_rollout
 
         model = closed_form_model
         unicycle_rollout(np.zeros((2, 3)), np.zeros((2, 4, 2)), float(model.dt),
                          int(model.params.get("substeps", 4)), np.array([0, 0, 1, 1]), 2)
+
+
+def _compile_rows() -> None:
+    """The fast DMPC's half-plane row kernels, with the array layouts its solve passes
+    (slices of the rollout's sensitivities, of the predicted states, of the row matrix)."""
+    from .fast_dmpc import _plane_bounds, _plane_rows, _stacked
+
+    r, n, nb, m = 2, 3, 4, 2
+    psens = np.zeros((r, n, 3, nb))[:, :, :2]
+    p_bar = np.zeros((r, n + 1, 3))[:, 1:, :2]
+    c, b = np.ones((r, m, 2)), np.zeros((r, m))
+    for rows in (m, 1):     # one row per robot and several sum differently (fast_dmpc)
+        cc, bb = c[:, :rows].copy(), b[:, :rows].copy()
+        blocks = [_plane_rows(cc, psens[:, :1], 0.1, lambda: None),
+                  _plane_rows(cc, psens, 1.0, lambda: None)]
+        _stacked(blocks, r, nb)
+        _plane_bounds(bb, cc, p_bar)
+

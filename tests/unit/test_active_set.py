@@ -140,8 +140,13 @@ def test_admm_on_infeasible_rows_returns_a_violating_compromise():
 
 
 @pytest.mark.parametrize("n", [1, 5, 10, 15, 16, 20])
-def test_short_dots_sum_like_numbas_matmul(n):
-    """``_dot`` (a loop below SEQUENTIAL_DOT terms) equals ``a @ b`` (BLAS ddot) bit for bit."""
+def test_short_dots_within_the_rounding_bound_of_blas(n):
+    """``_dot`` (a loop below SEQUENTIAL_DOT terms) against ``a @ b`` (BLAS ddot): within
+    the summation error bound ``n eps sum |a_i b_i|`` of either.  On this project's
+    machine (OpenBLAS, docs/perf_control_step.md) the two agree bit for bit; the order in
+    which a BLAS kernel sums is the CPU's and library's, so the test asks for the bound."""
+    from fractions import Fraction
+
     import numba
 
     from crover_opt.micro.active_set import _dot
@@ -157,4 +162,8 @@ def test_short_dots_sum_like_numbas_matmul(n):
     b = rng.standard_normal((20000, n)) * 10.0 ** rng.uniform(-3, 3, (20000, n))
     out = np.empty((len(a), 2))
     both(a, b, out)
-    assert np.array_equal(out[:, 0], out[:, 1])
+    bound = 2 * n * np.finfo(float).eps * np.abs(a * b).sum(axis=1)
+    assert np.all(np.abs(out[:, 0] - out[:, 1]) <= bound)
+    # The loop against the exact sum of the (rounded) products, in rational arithmetic.
+    exact = np.array([float(sum(map(Fraction, row))) for row in (a * b)[:200]])
+    assert np.all(np.abs(out[:200, 1] - exact) <= bound[:200])

@@ -152,8 +152,10 @@ def test_padded_rows_keep_numpys_order(ties):
 
 @pytest.mark.parametrize("m", [1, 2, 3, 8, 10])
 def test_compiled_plane_rows_equal_numpys_products(m):
-    """The compiled half-plane rows and bounds are numpy's stacked products to the bit
-    (OpenBLAS: the two terms fused or not as its dgemm and dgemv sum them)."""
+    """The compiled half-plane rows and bounds against numpy's stacked products, within
+    the rounding of a two-term sum (one ulp of each term and of the sum: fused or not).
+    On this project's machine they agree bit for bit (the kernels follow OpenBLAS's dgemm
+    and dgemv, docs/perf_control_step.md); another BLAS may round the other way."""
     from crover_opt.micro.fast_dmpc import _plane_bounds, _plane_rows, _stacked
 
     rng = np.random.default_rng(m)
@@ -170,6 +172,13 @@ def test_compiled_plane_rows_equal_numpys_products(m):
               _plane_rows(c, psens, 1.0, lambda: (c[:, None] @ psens).reshape(r, n * m, nb))]
     expected = np.concatenate([head, (c @ psens[:, 0]) / dt,
                                (c[:, None] @ psens).reshape(r, n * m, nb)], axis=1)
-    assert np.array_equal(_stacked(blocks, r, nb), expected)
-    assert np.array_equal(_plane_bounds(b, c, p_bar),
-                          (b[:, None, :] - p_bar @ c.transpose(0, 2, 1)).reshape(r, n * m))
+    scale = np.concatenate([np.abs(head), (np.abs(c) @ np.abs(psens[:, 0])) / dt,
+                            (np.abs(c)[:, None] @ np.abs(psens)).reshape(r, n * m, nb)], axis=1)
+    eps = np.finfo(float).eps
+    got = _stacked(blocks, r, nb)
+    assert np.all(np.abs(got - expected) <= 4 * eps * scale)
+    assert np.array_equal(got[:, :3], head)
+    bounds = (b[:, None, :] - p_bar @ c.transpose(0, 2, 1)).reshape(r, n * m)
+    bound_scale = (np.abs(b)[:, None, :] + np.abs(p_bar) @ np.abs(c).transpose(0, 2, 1)
+                   ).reshape(r, n * m)
+    assert np.all(np.abs(_plane_bounds(b, c, p_bar) - bounds) <= 4 * eps * bound_scale)

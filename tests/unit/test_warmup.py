@@ -6,7 +6,8 @@ import io
 
 import numpy as np
 
-from crover_opt.micro import active_set, warmup
+from crover_opt.gmm import GaussianMixture
+from crover_opt.micro import active_set, apf, fast_dmpc, warmup
 from crover_opt.micro import models as model_module
 from crover_opt.micro.fast_dmpc import FastDMPC
 from crover_opt.micro.models import differential_drive
@@ -16,7 +17,9 @@ def test_warm_up_compiles_what_a_control_step_calls(monkeypatch):
     monkeypatch.setattr(warmup, "_warm", set())
     model = differential_drive(radius=0.12, v_max=1.5, omega_max=3.0)
     assert warmup.warm_up(model) >= 0.0
-    kernels = (active_set._solve_batch, active_set._admm_batch, model_module._unicycle_rollout)
+    kernels = (active_set._solve_batch, active_set._admm_batch, model_module._unicycle_rollout,
+               fast_dmpc._plane_rows_into, fast_dmpc._plane_bounds_into,
+               apf._pair_offsets, apf._add_pair_gradient)
     before = [len(k.signatures) for k in kernels]
     assert all(n >= 1 for n in before)
     # A control step of the fast DMPC (whose rows may take the ADMM fall-back) compiles
@@ -24,6 +27,13 @@ def test_warm_up_compiles_what_a_control_step_calls(monkeypatch):
     states = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.5]])
     refs = np.tile(np.array([[0.5, 0.5]]), (2, 16, 1))
     FastDMPC(model, 2).solve(states, refs)
+    # ... with ORCA rows and obstacle rows, one per robot and several
+    for owner in (np.array([0, 1]), np.array([0, 0, 1, 1])):
+        k = len(owner)
+        rows = (owner, np.tile([[1.0, 0.0]], (k, 1)), np.full(k, 2.0))
+        FastDMPC(model, 2).solve(states, refs, orca=rows, obstacles=rows)
+    apf.attractive_gradient(np.random.default_rng(0).uniform(0, 1, (20, 2)),
+                            GaussianMixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None]), 0.3)
     # the fall-back as fast_dmpc calls it (bounds as full arrays)
     active_set.admm_qps(np.eye(3)[None], np.ones((1, 3)), np.ones((1, 1, 3)),
                         np.full((1, 4), -1.0), np.full((1, 4), 1.0), np.zeros((1, 4)))
