@@ -8,6 +8,12 @@ Each robot tracks its APF waypoints over the horizon,
          ORCA:      n . (p_1 - p_0) / dt <= b            (robot-robot, on the first move)
          polytopes: n . p_k <= b, k = 1..N                 (robot-obstacle)
 
+A flying robot (an altitude state) also pays ``q_altitude (z_k - altitude)^2 + q_climb
+vz_k^2 + r_thrust ((T_k - T_{k-1}) / T_hover)^2`` and keeps ``|z_k - altitude| <=
+altitude_band`` (soft, priced above the collision rows); a velocity state keeps the speed
+polygon of :meth:`RobotModel.speed_rows` at every step, both sampled and as the step's
+mean ``(p_{k+1} - p_k) / dt``.
+
 The collision rows are soft, with slacks penalised by ``slack_weight``: a crowded robot
 whose rows admit nothing still gets the input that violates them least, and the slack
 says so (counted by the caller), instead of a failed solve.
@@ -38,6 +44,17 @@ class DMPCConfig:
     max_orca: int = 10           # ORCA rows (unused ones are padded away)
     max_obstacles: int = 8       # obstacle half-planes (unused ones padded away)
     slack_weight: float = 1e4    # penalty on violated collision rows
+    # A flying robot (docs/design-notes.md, "The exact DMPC's altitude"): the thrust in
+    # newtons (0.27 N hover) was almost free under r_input and r_rate, so the NLP switched
+    # it between 0 and thrust_max to move and to shrink collision slacks, and the
+    # quadrotors sank to the z >= 0 bound (uav_lab, 3 macro steps).  It now keeps
+    # |z_k - altitude| <= altitude_band (soft, priced above the collision rows), tracks the
+    # altitude and a level flight, and prices thrust changes in hover thrusts.
+    altitude_band: float = 0.05  # m
+    altitude_weight: float = 1e5  # penalty on leaving the band (per m, per step)
+    q_altitude: float = 100.0    # weight of the squared altitude error, per step
+    q_climb: float = 10.0        # weight of the squared vertical speed, per step
+    r_thrust: float = 10.0       # weight of the squared thrust change / hover thrust
     max_iter: int = 200          # Ipopt iterations per solve
     # Ipopt's Hessian: "exact", "cost" (Gauss-Newton: the cost's constant Hessian, with an
     # exact-Hessian re-solve when it fails), or "auto": "cost" for the quadrotor, whose exact
@@ -73,6 +90,8 @@ class ExactDMPC:
         u = opti.variable(nu, n)
         s_orca = opti.variable(cfg.max_orca)
         s_obs = opti.variable(cfg.max_obstacles, n)
+        alt = model.capabilities.altitude_index
+        s_alt = opti.variable(n) if alt is not None else None
         x0 = opti.parameter(nx)
         ref = opti.parameter(2, n)
         u_prev = opti.parameter(nu)
@@ -86,9 +105,15 @@ class ExactDMPC:
         for k in range(n):
             err = x[0:2, k + 1] - ref[:, k]
             cost += cfg.q_track * ca.sumsqr(err) + cfg.r_input * ca.sumsqr(u[:, k] - hover)
-            alt = model.capabilities.altitude_index
             if alt is not None:   # hold the flight altitude (planar waypoints)
-                cost += cfg.q_track * (x[alt, k + 1] - model.altitude) ** 2
+                cost += cfg.q_altitude * (x[alt, k + 1] - model.altitude) ** 2
+                # (the quadrotor: x[alt + 3] its vertical speed, u[0] its thrust)
+                cost += cfg.q_climb * x[alt + 3, k + 1] ** 2
+                before = u_prev[0] if k == 0 else u[0, k - 1]
+                cost += cfg.r_thrust * ((u[0, k] - before) / hover[0]) ** 2
+                opti.subject_to(opti.bounded(-cfg.altitude_band - s_alt[k],
+                                             x[alt, k + 1] - model.altitude,
+                                             cfg.altitude_band + s_alt[k]))
             cost += cfg.r_rate * ca.sumsqr(u[:, k] - (u_prev if k == 0 else u[:, k - 1]))
             opti.subject_to(x[:, k + 1] == model.step(x[:, k], u[:, k]))
             opti.subject_to(opti.bounded(model.input_lower, u[:, k], model.input_upper))
@@ -108,12 +133,19 @@ class ExactDMPC:
             if vi is not None:   # |v| <= v_max for a velocity state (the same polygon rows)
                 normals, bound = model.speed_rows()
                 opti.subject_to(ca.mtimes(ca.DM(normals), x[vi:vi + 2, k + 1]) <= bound)
+                # and the step's mean velocity too: the speed read from positions exceeded
+                # v_max (0.308 m/s) in turns whose sampled velocities kept the polygon.
+                chord = (x[0:2, k + 1] - x[0:2, k]) / model.dt
+                opti.subject_to(ca.mtimes(ca.DM(normals), chord) <= bound)
         opti.subject_to(x[:, 0] == x0)
         velocity = (x[0:2, 1] - x[0:2, 0]) / model.dt
         opti.subject_to(ca.mtimes(orca_n, velocity) <= orca_b + s_orca)
         opti.subject_to(s_orca >= 0)
         opti.subject_to(ca.vec(s_obs) >= 0)
         cost += cfg.slack_weight * (ca.sum1(s_orca) + ca.sum1(ca.vec(s_obs)))
+        if s_alt is not None:
+            opti.subject_to(s_alt >= 0)
+            cost += cfg.altitude_weight * ca.sum1(s_alt)
         opti.minimize(cost)
         if cfg.hessian not in ("auto", "exact", "cost"):
             raise ValueError(f"hessian must be 'auto', 'exact' or 'cost', got {cfg.hessian!r}")
