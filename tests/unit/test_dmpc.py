@@ -92,7 +92,13 @@ def test_gauss_newton_hessian_reaches_the_exact_hessians_answer():
         r = ref(k * 0.1 + 0.1 * np.arange(1, 17))
         a, b = cost.solve(x, r, obstacles=wall), exact.solve(x, r, obstacles=wall)
         assert a.success and b.success and not a.fallback
-        np.testing.assert_allclose(a.inputs, b.inputs, atol=1e-5)
+        # thrust and the roll and pitch rates, which the cost and the dynamics weigh, as
+        # before the altitude terms; the yaw rate r (input 3), which moves nothing but the
+        # heading, is determined by the small input weights alone: to 1e-5 rad/s
+        yaw = model.input_names.index("r")
+        others = [i for i in range(model.n_u) if i != yaw]
+        np.testing.assert_allclose(a.inputs[:, others], b.inputs[:, others], atol=1e-6)
+        np.testing.assert_allclose(a.inputs[:, yaw], b.inputs[:, yaw], atol=1e-5)
         x = np.asarray(model.step(x, a.u)).ravel()
 
 
