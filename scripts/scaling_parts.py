@@ -42,7 +42,8 @@ print(json.dumps({"placement_s": t1 - t0, "em_s": t2 - t1}))
 """
 
 
-def measure(scenario: str, robots: int, out: Path, macro_steps: int | None) -> dict:
+def measure(scenario: str, robots: int, out: Path, macro_steps: int | None,
+            max_wall_time: float | None = None) -> dict:
     folder = out / f"n{robots}"
     setup = json.loads(subprocess.run([sys.executable, "-c", SETUP, scenario, str(robots)],
                                       capture_output=True, text=True, check=True).stdout)
@@ -52,6 +53,8 @@ def measure(scenario: str, robots: int, out: Path, macro_steps: int | None) -> d
                "--out", str(folder), "--force", "--progress"]
         if macro_steps:
             cmd += ["--max-macro-steps", str(macro_steps)]
+        if max_wall_time:
+            cmd += ["--max-wall-time", str(max_wall_time)]
         t0 = time.perf_counter()
         with open(out / f"n{robots}.log", "w") as log:   # the table alone on stdout
             subprocess.run(cmd, check=True, stdout=log)
@@ -64,7 +67,7 @@ def measure(scenario: str, robots: int, out: Path, macro_steps: int | None) -> d
 
 
 def table(rows: list[dict]) -> str:
-    head = ["N_r", "simulated (s)", "arrived", "wall (s)", "placement (s)", "EM (s)",
+    head = ["N_r", "stopped", "simulated (s)", "arrived", "wall (s)", "placement (s)", "EM (s)",
             "t_p per macro step (s)", "of it EM+EstGMM (s)", "t_c per robot-step (us)",
             *(f"{p} (us)" for p in PARTS), "files after the run (s)", "peak memory (MB)",
             "commit"]
@@ -75,7 +78,7 @@ def table(rows: list[dict]) -> str:
         shares = m.get("control_time_shares", {})
         est = m["t_p_estimation_s"] / max(m["macro_steps"], 1)
         after = r["wall_s"] - m["t_s"]
-        cells = [r["robots"], f"{m['sim_time_s']:.1f}", f"{100 * m['reached_fraction']:.1f} %",
+        cells = [r["robots"], m["stopped"], f"{m['sim_time_s']:.1f}", f"{100 * m['reached_fraction']:.1f} %",
                  f"{r['wall_s']:.0f}", f"{r['placement_s']:.2f}", f"{r['em_s']:.2f}",
                  f"{m['t_p_per_macro_step_s']:.3f}", f"{est:.3f}", f"{per:.1f}",
                  *(f"{per * shares.get(p, float('nan')):.1f}" for p in PARTS),
@@ -91,9 +94,12 @@ def main(argv=None) -> int:
     ap.add_argument("--robots", type=int, nargs="+", default=[1000, 3000, 10000])
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--max-macro-steps", type=int, default=None)
+    ap.add_argument("--max-wall-time", type=float, default=None,
+                    help="wall seconds per run: a partial run is written and measured")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = [measure(args.scenario, n, args.out, args.max_macro_steps) for n in args.robots]
+    rows = [measure(args.scenario, n, args.out, args.max_macro_steps, args.max_wall_time)
+            for n in args.robots]
     print(f"{args.scenario}, one process per size (`scripts/scaling_parts.py`); the controller's"
           " parts are t_c per robot-step times `control_time_shares`.\n")
     print(table(rows))
