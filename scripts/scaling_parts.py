@@ -78,7 +78,8 @@ def table(rows: list[dict]) -> str:
         shares = m.get("control_time_shares", {})
         est = m["t_p_estimation_s"] / max(m["macro_steps"], 1)
         after = r["wall_s"] - m["t_s"]
-        cells = [r["robots"], m["stopped"], f"{m['sim_time_s']:.1f}", f"{100 * m['reached_fraction']:.1f} %",
+        cells = [r["robots"], m["stopped"], f"{m['sim_time_s']:.1f}",
+                 f"{100 * m['reached_fraction']:.1f} %",
                  f"{r['wall_s']:.0f}", f"{r['placement_s']:.2f}", f"{r['em_s']:.2f}",
                  f"{m['t_p_per_macro_step_s']:.3f}", f"{est:.3f}", f"{per:.1f}",
                  *(f"{per * shares.get(p, float('nan')):.1f}" for p in PARTS),
