@@ -57,7 +57,9 @@ def measure(scenario: str, robots: int, out: Path, macro_steps: int | None,
             cmd += ["--max-wall-time", str(max_wall_time)]
         t0 = time.perf_counter()
         with open(out / f"n{robots}.log", "w") as log:   # the table alone on stdout
-            subprocess.run(cmd, check=True, stdout=log)
+            done = subprocess.run(cmd, check=False, stdout=log)
+        if done.returncode not in (0, 3):     # 3: finished, not every robot arrived
+            raise RuntimeError(f"crover run failed ({done.returncode}): {' '.join(cmd)}")
         wall = time.perf_counter() - t0
         (folder / "wall.json").write_text(json.dumps({"wall_s": wall}))
     metrics = json.loads((folder / "metrics.json").read_text())
