@@ -8,30 +8,10 @@ from crover_opt.sim import loop
 from crover_opt.sim.loop import LoopConfig, SimulatedSwarm, run_closed_loop
 
 
-def test_run_records_the_provenance_of_its_start(monkeypatch):
-    moved = []
-    advance = SimulatedSwarm.advance
-
-    def advance_and_note(self, u):
-        moved.append(1)
-        advance(self, u)
-
-    def provenance(command=None):     # "a commit lands" once the robots have moved
-        return {"version": "test", "git_commit": "after" if moved else "before",
-                "git_dirty": False, "command": ["test"]}
-
+def _commit_lands_once_robots_move(monkeypatch) -> list:
+    """Make the provenance say ``git_commit: "after"`` once the robots have moved (as if a
+    commit landed during the run), ``"before"`` until then; returns the list of moves."""
     import crover_opt.provenance
-
-    monkeypatch.setattr(SimulatedSwarm, "advance", advance_and_note)
-    monkeypatch.setattr(loop, "provenance", provenance, raising=False)
-    monkeypatch.setattr(crover_opt.provenance, "provenance", provenance)
-    run = run_closed_loop(load_scenario("uav_lab", robots=3), LoopConfig(max_macro_steps=1))
-    assert moved and run.metrics["git_commit"] == "before"
-
-
-def test_execute_keeps_the_start_provenance_and_records_its_command(monkeypatch):
-    """``execute`` adds only the command line to what the closed loop took at its start."""
-    from crover_opt.runspec import RunSpec, execute
 
     moved = []
     advance = SimulatedSwarm.advance
@@ -44,11 +24,23 @@ def test_execute_keeps_the_start_provenance_and_records_its_command(monkeypatch)
         return {"version": "test", "git_commit": "after" if moved else "before",
                 "git_dirty": False, "command": ["from the loop"]}
 
-    import crover_opt.provenance
-
     monkeypatch.setattr(SimulatedSwarm, "advance", advance_and_note)
     monkeypatch.setattr(loop, "provenance", provenance, raising=False)
     monkeypatch.setattr(crover_opt.provenance, "provenance", provenance)
+    return moved
+
+
+def test_run_records_the_provenance_of_its_start(monkeypatch):
+    moved = _commit_lands_once_robots_move(monkeypatch)
+    run = run_closed_loop(load_scenario("uav_lab", robots=3), LoopConfig(max_macro_steps=1))
+    assert moved and run.metrics["git_commit"] == "before"
+
+
+def test_execute_keeps_the_start_provenance_and_records_its_command(monkeypatch):
+    """``execute`` adds only the command line to what the closed loop took at its start."""
+    from crover_opt.runspec import RunSpec, execute
+
+    moved = _commit_lands_once_robots_move(monkeypatch)
     run = execute(RunSpec("uav_lab", robots=3, max_macro_steps=1), None,
                   command=["crover", "run", "uav_lab"])
     assert moved and run.metrics["git_commit"] == "before"
