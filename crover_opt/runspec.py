@@ -99,20 +99,13 @@ class RunSpec:
 
     def loop_config(self, scenario, *, progress: bool = False):
         """The closed loop's settings for this spec on ``scenario``."""
-        from .micro.controller import ControlConfig
-        from .micro.dmpc import DMPCConfig
-        from .sim.loop import Faults, LoopConfig
+        from .sim.loop import Faults, LoopConfig, default_control
 
         faults = Faults(position_noise=self.position_noise,
                         stuck_fraction=self.stuck_fraction,
                         solver_failure_rate=self.solver_failure_rate, seed=self.fault_seed)
-        # The controller is told the larger of the scenario's localisation error and the
-        # injected one (a flag that injects noise also tells the controller about it).
-        told = max(float(scenario.controller.position_noise),
-                   float(self.position_noise))
-        solver = scenario.controller.dmpc if self.controller == "auto" else self.controller
-        control = ControlConfig(solver=solver, position_noise=told,
-                                dmpc=DMPCConfig(horizon=scenario.controller.horizon))
+        control = default_control(scenario, faults,
+                                  None if self.controller == "auto" else self.controller)
         return LoopConfig(max_macro_steps=self.max_macro_steps, max_time=self.max_time,
                           max_wall_time=self.max_wall_time, control=control, faults=faults,
                           progress=progress)

@@ -95,7 +95,7 @@ class LoopConfig:
     max_time: float | None = None          # simulated seconds; None: the scenario's
     max_wall_time: float | None = None     # wall-clock seconds; None: unbounded
     arrival_fraction: float = 1.0          # the swarm has arrived when this share has
-    control: ControlConfig | None = None   # None: from the scenario's [controller]
+    control: ControlConfig | None = None   # None: default_control(scenario, faults)
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     faults: Faults = field(default_factory=Faults)
     progress: bool = False
@@ -238,6 +238,15 @@ class SimulatedSwarm:
         self.headings.append(self.model.heading(new_states))
 
 
+def default_control(scenario, faults: Faults, solver: str | None = None) -> ControlConfig:
+    """The controller's settings for ``scenario``: its DMPC (or ``solver``) and horizon,
+    told the larger of the scenario's localisation error and the injected one (noise that
+    is injected is also told to the controller, whose margins grow with it)."""
+    told = max(float(scenario.controller.position_noise), float(faults.position_noise))
+    return ControlConfig(solver=solver or scenario.controller.dmpc, position_noise=told,
+                         dmpc=DMPCConfig(horizon=scenario.controller.horizon))
+
+
 def run_closed_loop(scenario, config: LoopConfig | None = None, *, guidance=None,
                     model=None) -> RunResult:
     """Alg. 3 on ``scenario`` with ``guidance`` (default C-ROVER's); the (possibly partial)
@@ -249,8 +258,7 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, guidance=None
     origin = provenance()   # the code as it is when the run starts, not when it ends
 
     guidance = guidance or crover_guidance(scenario, model, cfg)                 # line 1
-    control = guidance.control or cfg.control or ControlConfig(
-        solver=scenario.controller.dmpc, dmpc=DMPCConfig(horizon=scenario.controller.horizon))
+    control = guidance.control or cfg.control or default_control(scenario, cfg.faults)
     controller = SwarmController(model, scenario.n_robots, guidance.obstacles, config=control)
     if controller.solver == "fast":   # compiled kernels: set-up time, never t_c
         warm_up(model, progress=cfg.progress)

@@ -155,3 +155,26 @@ def test_runspec_tells_the_controller_the_larger_noise():
         assert cfg.control.position_noise == expected
         assert cfg.faults.position_noise == flag          # only the flag injects noise
     assert replace(told.controller, position_noise=0.0) == plain.controller
+
+
+def test_the_loop_tells_its_default_controller_the_injected_noise(monkeypatch):
+    """run_closed_loop with injected noise and no ControlConfig of its own: the controller
+    it builds is told the noise (before 2026-12-17 only RunSpec did this, and a Python
+    caller's controller kept zero margins; a tiny map touched an obstacle by 9 mm)."""
+    import crover_opt.sim.loop as loop
+    from crover_opt.scenario import load_scenario
+
+    class Built(Exception):
+        pass
+
+    def spy(model, n_robots, obstacles, config):
+        raise Built(config)
+
+    monkeypatch.setattr(loop, "SwarmController", spy)
+    sc = load_scenario("scenario1", robots=4)
+    for noise, told in ((0.02, 0.02), (0.0, 0.0)):
+        with pytest.raises(Built) as built:
+            loop.run_closed_loop(sc, loop.LoopConfig(faults=loop.Faults(position_noise=noise)))
+        config = built.value.args[0]
+        assert config.position_noise == told and config.solver == sc.controller.dmpc
+    assert loop.default_control(sc, loop.Faults(), "exact").solver == "exact"
