@@ -122,7 +122,7 @@ class PlannerConfig:
     lambda_terminal: float = 3.0   # lambda_{k+h} of (9a)
     grid_spacing: float = 10.0     # distance between GC means, metres
     kappa: float = 5.0             # weight of the risk term in eq. (21); 0: circular GCs
-    tau: float = 1e-2              # proximal weight of (28a)
+    tau: float = 1e-3              # proximal weight of (28a); swept in docs/design-notes.md
     gamma: float = 1.0             # OptiGMM step size gamma^v
     eta: float = 1e-3              # OptiGMM stopping tolerance (Alg. 2)
     max_iterations: int = 50       # OptiGMM iteration cap

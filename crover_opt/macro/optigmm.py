@@ -211,7 +211,7 @@ def _start_excess(problem: MacroProblem, risk: RiskEvaluation, flows: np.ndarray
     return float(np.max(risk.cvar) - (problem.epsilon - ROW_MARGIN))
 
 
-def solve_optigmm(problem: MacroProblem, *, tau: float = 1e-2, gamma: float = 1.0,
+def solve_optigmm(problem: MacroProblem, *, tau: float = 1e-3, gamma: float = 1.0,
                   eta: float = 1e-3, max_iterations: int = 50, solver: str = "clarabel",
                   initial_flows: np.ndarray | None = None,
                   warm_start: tuple[FlowPaths, np.ndarray] | None = None,
