@@ -38,16 +38,18 @@ def _check_bounds(out, scenario_name):
             chord + ROUNDING
 
 
-def _run(tmp_path, scenario, macro_steps):
-    spec = RunSpec(scenario, max_macro_steps=macro_steps, picture=False)
+def _run(tmp_path, scenario, macro_steps, controller="auto"):
+    spec = RunSpec(scenario, max_macro_steps=macro_steps, picture=False,
+                   controller=controller)
     run = execute(spec, tmp_path / scenario, command=["test"])
     assert run.metrics["min_dij_m"] >= 0 and run.metrics["min_dio_m"] >= 0   # no contact
     return tmp_path / scenario
 
 
 def test_quadrotor_horizontal_speed_within_v_max(tmp_path):
-    """uav_lab: without the speed rows the quadrotors reached 0.66 m/s (v_max 0.3)."""
-    _check_bounds(_run(tmp_path, "uav_lab", 3), "uav_lab")
+    """uav_lab: without the speed rows the quadrotors reached 0.66 m/s (v_max 0.3).  The
+    linearised DMPC here (seconds); the lab's default exact one in test_lab_bounds_hold."""
+    _check_bounds(_run(tmp_path, "uav_lab", 3, "fast"), "uav_lab")
 
 
 @pytest.mark.slow

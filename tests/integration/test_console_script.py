@@ -131,7 +131,8 @@ def test_unreachable_scheduler_is_refused_within_10_s(tmp_path):
 
 def test_files_follow_the_umask_and_the_run_animates(tmp_path):
     proc = subprocess.run([CROVER, "run", "uav_lab", "--robots", "3", "--max-macro-steps",
-                           "1", "--quiet", "--out", str(tmp_path / "r")], capture_output=True,
+                           "1", "--controller", "fast", "--quiet", "--out", str(tmp_path / "r")],
+                          capture_output=True,
                           text=True, timeout=300, preexec_fn=_umask_022)
     assert proc.returncode == 3, proc.stderr
     files = sorted((tmp_path / "r").iterdir())
@@ -172,7 +173,8 @@ def test_first_run_says_it_compiles_and_does_not_charge_it_to_t_c(tmp_path):
 
     def crover_run(out):
         return subprocess.run([CROVER, "run", "uav_lab", "--robots", "3", "--max-macro-steps",
-                               "2", "--progress", "--out", str(tmp_path / out)],
+                               "2", "--controller", "fast", "--progress", "--out",
+                               str(tmp_path / out)],
                               capture_output=True, text=True, timeout=600, env=env)
 
     cold = crover_run("cold")

@@ -3,6 +3,7 @@ sweep) must not be recorded as the code that made it."""
 
 from __future__ import annotations
 
+from crover_opt.micro.controller import ControlConfig
 from crover_opt.scenario import load_scenario
 from crover_opt.sim import loop
 from crover_opt.sim.loop import LoopConfig, SimulatedSwarm, run_closed_loop
@@ -32,7 +33,8 @@ def _commit_lands_once_robots_move(monkeypatch) -> list:
 
 def test_run_records_the_provenance_of_its_start(monkeypatch):
     moved = _commit_lands_once_robots_move(monkeypatch)
-    run = run_closed_loop(load_scenario("uav_lab", robots=3), LoopConfig(max_macro_steps=1))
+    run = run_closed_loop(load_scenario("uav_lab", robots=3),
+                          LoopConfig(max_macro_steps=1, control=ControlConfig(solver="fast")))
     assert moved and run.metrics["git_commit"] == "before"
 
 
@@ -41,7 +43,7 @@ def test_execute_keeps_the_start_provenance_and_records_its_command(monkeypatch)
     from crover_opt.runspec import RunSpec, execute
 
     moved = _commit_lands_once_robots_move(monkeypatch)
-    run = execute(RunSpec("uav_lab", robots=3, max_macro_steps=1), None,
+    run = execute(RunSpec("uav_lab", robots=3, max_macro_steps=1, controller="fast"), None,
                   command=["crover", "run", "uav_lab"])
     assert moved and run.metrics["git_commit"] == "before"
     assert run.metrics["command"] == ["crover", "run", "uav_lab"]
