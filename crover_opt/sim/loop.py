@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -271,11 +272,14 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, guidance=None
     stopped = None
     with _progress(cfg.progress, scenario.n_robots, scenario.name) as bar:
         try:
-            with _interruptible():
+            with _interruptible() as interrupted:
                 while stopped is None:
                     if cfg.max_macro_steps is not None and \
                             tally.macro_steps >= cfg.max_macro_steps:
                         stopped = "max_macro_steps"
+                        break
+                    if interrupted.is_set():
+                        stopped = "interrupted"
                         break
                     guided = guidance.step(swarm.measured(), tally.macro_steps)  # lines 4-6
                     tally.add_guided(guided, dt)
@@ -289,7 +293,8 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, guidance=None
                         tally.failures += swarm.inject_failures(u)
                         swarm.advance(u)
                         tally.control_steps += 1
-                        stopped = _stop_reason(cfg, scenario.swarm, swarm, tally, wall0, bar)
+                        stopped = ("interrupted" if interrupted.is_set() else
+                                   _stop_reason(cfg, scenario.swarm, swarm, tally, wall0, bar))
                         if stopped is not None:
                             break
                     tally.macro_steps += 1
@@ -326,18 +331,31 @@ def _stop_reason(cfg: LoopConfig, sw, swarm: SimulatedSwarm, tally: Tally, wall0
 
 @contextmanager
 def _interruptible():
-    """Turn SIGTERM into KeyboardInterrupt while the loop runs (Ctrl-C already is one)."""
+    """SIGINT (Ctrl-C) and SIGTERM while the loop runs: a flag, which the loop reads after
+    every control step and every macro plan; a second signal raises KeyboardInterrupt.
+
+    The default KeyboardInterrupt is raised wherever the main thread happens to be: inside
+    a compiled kernel it became ``SystemError: CPUDispatcher(<function _unicycle_rollout>)
+    returned a result with an exception set`` (an internal error, exit 1), and in a
+    finaliser Python prints it and drops it, so the run went on to exit 0.  Off the main
+    thread (a sweep's worker) no handler can be set and signals keep their defaults.
+    """
+    interrupted = threading.Event()
+
     def handler(signum, frame):  # pragma: no cover - exercised by the CLI test
-        raise KeyboardInterrupt
+        if interrupted.is_set():
+            raise KeyboardInterrupt
+        interrupted.set()
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, handler)
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        previous = None
-    try:
-        yield
+        yield interrupted
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def _reference(waypoints: np.ndarray, period: float, times: np.ndarray) -> np.ndarray:

@@ -160,6 +160,33 @@ def test_sim_time_bound_is_a_failed_task(tiny_path, tmp_path):
     assert metrics["sim_time_s"] == pytest.approx(3.0)
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_the_loop_even_where_its_exception_would_be_lost(tiny_path,
+                                                                          monkeypatch, sig):
+    """The signal arrives at the 5th control step inside code that drops exceptions (as
+    Python does in a finaliser, and as a compiled kernel turned it into a SystemError):
+    the run still stops there as interrupted and returns its partial result."""
+    from crover_opt.micro.controller import SwarmController
+
+    real_step, calls = SwarmController.step, []
+
+    def step(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 5:
+            try:
+                os.kill(os.getpid(), sig)
+                time.sleep(0.05)         # the handler runs here
+            except BaseException:        # noqa: BLE001 - a finaliser's swallow, on purpose
+                pass
+        return real_step(self, *args, **kwargs)
+
+    monkeypatch.setattr(SwarmController, "step", step)
+    before = signal.getsignal(sig)
+    run = run_closed_loop(load_scenario(tiny_path), LoopConfig())
+    assert run.metrics["stopped"] == "interrupted" and run.metrics["control_steps"] == 5
+    assert len(calls) == 5 and signal.getsignal(sig) == before    # handler restored
+
+
 def test_ctrl_c_writes_the_partial_run(tmp_path):
     out = tmp_path / "run"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
