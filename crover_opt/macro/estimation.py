@@ -1,8 +1,10 @@
 """The swarm GMM from robot positions (section IV-B): EM at the start, EstGMM (Alg. 1) after.
 
-EstGMM keeps the plan ``p*_k`` as the GMM of the robots that follow it and represents each
-outlier (a robot where ``p*_k`` has density below ``eta``) by its most likely GC of C; the
-two parts are merged with weights proportional to their robot counts.
+EstGMM keeps the plan ``p*_k``'s components as the GMM of the robots that follow it and
+represents each outlier (a robot where ``p*_k`` has density below ``eta``) by its most likely
+GC of C; the two parts are merged with weights proportional to their robot counts, and
+(unlike Alg. 1 as written, see :func:`est_gmm`) each planned component weighs the share of
+the inliers that most likely come from it.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import numpy as np
 from ..gmm import GaussianMixture, fit_gmm
 from .discretization import GCSet
 
-__all__ = ["EstGMMResult", "initial_gmm", "est_gmm", "outlier_threshold"]
+__all__ = ["EstGMMResult", "INLIER_WEIGHTS", "initial_gmm", "est_gmm", "outlier_threshold"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,7 +61,14 @@ def outlier_threshold(planned: GaussianMixture, relative: float) -> float:
     return float(relative * peaks.max())
 
 
-def est_gmm(gcs: GCSet, positions, planned: GaussianMixture, eta: float) -> EstGMMResult:
+# How the inliers' part of line 14 is weighted: "counts" (the default) gives each planned
+# component the share of the robots that most likely come from it, the rule Alg. 1 applies
+# to the outliers; "plan" keeps p*_k's own weights, as Alg. 1 is written.
+INLIER_WEIGHTS = ("counts", "plan")
+
+
+def est_gmm(gcs: GCSet, positions, planned: GaussianMixture, eta: float, *,
+            inlier_weights: str = "counts") -> EstGMMResult:
     """Alg. 1: EstGMM.
 
     Parameters
@@ -68,14 +77,32 @@ def est_gmm(gcs: GCSet, positions, planned: GaussianMixture, eta: float) -> EstG
     positions : (N_r, 2) robot positions, metres
     planned : p*_k, the planned mixture for the current step
     eta : absolute density threshold (1/m^2) below which a robot is an outlier
+    inlier_weights : ``"counts"``: every robot, inlier or outlier, adds 1/N_r to the weight
+        of the component it most likely comes from (planned components for inliers, GCs
+        of C for outliers), and planned components that no inlier comes from drop out;
+        ``"plan"``: the inliers keep p*_k's weights, scaled by their share (line 14 as
+        written).  Alg. 1 as written assumes the inliers are spread as planned; a crowd
+        that lags its plan is not: at 1000 robots on scenario1 and scenario2 components of
+        p*_k kept 4-11 % of the weight with no robot near them, the mixture grew to 9-11
+        components where 250 robots over the same area needed 5-6, and t_p with it
+        (docs/design-notes.md, "EstGMM").
     """
+    if inlier_weights not in INLIER_WEIGHTS:
+        raise ValueError(f"inlier_weights must be one of {', '.join(INLIER_WEIGHTS)}, got "
+                         f"{inlier_weights!r}")
     x = np.atleast_2d(np.asarray(positions, dtype=float))
     n_r = len(x)
     density = planned.pdf(x)                       # line 3
     outliers = density < eta                       # line 4
     n_out = int(outliers.sum())
+    if inlier_weights == "counts" and n_out < n_r:
+        likeliest = np.argmax(planned.component_pdfs(x[~outliers]) * planned.weights, axis=1)
+        plan_weights = np.bincount(likeliest, minlength=planned.n_components) / n_r
+    else:
+        plan_weights = planned.weights * (n_r - n_out) / n_r
     if n_out == 0:
-        return EstGMMResult(planned, outliers, np.zeros(0, dtype=int))
+        return EstGMMResult(_without_empty(plan_weights, planned.means, planned.covariances),
+                            outliers, np.zeros(0, dtype=int))
     likely = np.argmax(gcs.component_pdfs(x[outliers]), axis=1)   # lines 6-9
     counts = np.bincount(likely, minlength=gcs.size) / n_r        # line 10
     ids = np.nonzero(counts)[0]                                   # line 13
@@ -83,12 +110,18 @@ def est_gmm(gcs: GCSet, positions, planned: GaussianMixture, eta: float) -> EstG
         w = counts[ids]
         return EstGMMResult(GaussianMixture(w / w.sum(), gcs.means[ids], gcs.covariances[ids]),
                             outliers, ids)
-    # Line 14: inliers keep p*_k with weight (N_r - N_ro) / N_r, outliers their GCs.
-    weights = np.concatenate([planned.weights * (n_r - n_out) / n_r, counts[ids]])
+    # Line 14: the inliers' components with their weights, the outliers' GCs with theirs.
+    weights = np.concatenate([plan_weights, counts[ids]])
     means = np.concatenate([planned.means, gcs.means[ids]])
     covs = np.concatenate([planned.covariances, gcs.covariances[ids]])
     merged = _merge_identical(weights, means, covs)
     return EstGMMResult(merged, outliers, ids)
+
+
+def _without_empty(weights, means, covs) -> GaussianMixture:
+    """The mixture of the components with positive weight."""
+    keep = weights > 0
+    return GaussianMixture(weights[keep] / weights[keep].sum(), means[keep], covs[keep])
 
 
 def _merge_identical(weights, means, covs) -> GaussianMixture:
@@ -97,4 +130,4 @@ def _merge_identical(weights, means, covs) -> GaussianMixture:
     _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
     w = np.zeros(len(first))
     np.add.at(w, inverse.ravel(), weights)
-    return GaussianMixture(w / w.sum(), means[first], covs[first])
+    return _without_empty(w, means[first], covs[first])

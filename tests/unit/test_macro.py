@@ -317,7 +317,7 @@ def test_est_gmm_with_synthetic_outliers():
     outliers = np.array([[2.0, 38.0]] * 6 + [[38.0, 3.0]] * 4)
     positions = np.vstack([inliers, outliers])
     eta = outlier_threshold(planned, 1e-3)
-    out = est_gmm(gcs, positions, planned, eta)
+    out = est_gmm(gcs, positions, planned, eta, inlier_weights="plan")   # Alg. 1 as written
     flagged = out.outliers
     assert flagged[90:].all()
     np.testing.assert_array_equal(flagged, planned.pdf(positions) < eta)
@@ -331,6 +331,45 @@ def test_est_gmm_with_synthetic_outliers():
         assert out.gmm.weights[idx].sum() == pytest.approx(best.count(gc) / 100)
     inlier_part = [np.nonzero(np.all(out.gmm.means == m, axis=1))[0][0] for m in planned.means]
     np.testing.assert_allclose(out.gmm.weights[inlier_part], 0.5 * (100 - n_out) / 100)
+
+
+def test_est_gmm_weighs_planned_components_by_the_robots_that_come_from_them():
+    """inlier_weights="counts" (the planner's): 80 robots from one planned component, 20
+    from the second, none from a third, 10 outliers; each robot adds 1/110 to the
+    component it most likely comes from (brute force over the explicit densities), the
+    empty planned component drops out, and with "plan" it would keep its planned 0.2."""
+    gcs = GCSet(grid_means((0, 40, 0, 40), 10.0), np.broadcast_to(np.eye(2) * 16, (16, 2, 2)),
+                10.0, 0.0, np.zeros((0, 2)))
+    planned = GaussianMixture([0.4, 0.4, 0.2], [[15, 15], [22, 15], [30, 32]], np.eye(2) * 4)
+    rng = np.random.default_rng(1)
+    inliers = np.vstack([rng.multivariate_normal([15, 15], np.eye(2) * 4, 80),
+                         rng.multivariate_normal([22, 15], np.eye(2) * 4, 20)])
+    outliers = np.array([[2.0, 38.0]] * 6 + [[38.0, 3.0]] * 4)
+    positions = np.vstack([inliers, outliers])
+    eta = outlier_threshold(planned, 1e-3)
+    out = est_gmm(gcs, positions, planned, eta)
+    flagged = out.outliers
+    assert flagged[100:].all() and not flagged[:100].any()
+
+    def density(x, w, m):     # w N(x; m, 4 I), written out
+        return w * np.exp(-0.5 * np.sum((x - m) ** 2) / 4) / (2 * np.pi * 4)
+
+    owner = [int(np.argmax([density(x, w, m) for w, m in zip(planned.weights, planned.means,
+                                                               strict=True)]))
+             for x in positions[:100]]
+    for j, mean in enumerate(planned.means):
+        idx = np.nonzero(np.all(out.gmm.means == mean, axis=1))[0]
+        if owner.count(j) == 0:
+            assert len(idx) == 0                      # no robot comes from it: dropped
+        else:
+            assert out.gmm.weights[idx].sum() == pytest.approx(owner.count(j) / 110)
+    assert owner.count(2) == 0 and 15 <= owner.count(1) <= 25
+    assert out.gmm.weights.sum() == pytest.approx(1.0)
+    as_written = est_gmm(gcs, positions, planned, eta, inlier_weights="plan")
+    third = np.all(as_written.gmm.means == planned.means[2], axis=1)
+    assert as_written.gmm.weights[third].sum() == pytest.approx(0.2 * 100 / 110)
+    with pytest.raises(ValueError, match="inlier_weights"):
+        est_gmm(gcs, positions, planned, eta, inlier_weights="robots")
 
 
 def test_em_initial_gmm_of_the_start_positions():
