@@ -238,7 +238,7 @@ class SwarmController:
                 report.hessian_fallbacks += sol.fallback
                 # A failed solve or a row the robot cannot keep: brake (the safe action).
                 if not np.isfinite(sol.slack) or (sol.slack > 1e-3 and self.cfg.hard_safety):
-                    u[i] = self._brake(x[i], sol)
+                    u[i] = self._brake(i, x[i], sol)
                     failed[i] = True
         t4 = time.perf_counter()
         if not self.cfg.hard_safety:
@@ -293,18 +293,27 @@ class SwarmController:
         return u, report
 
 
-    def _brake(self, state, sol) -> np.ndarray:
+    def _brake(self, i: int, state, sol) -> np.ndarray:
         """The exact DMPC's answer replaced after a failed solve or a row it cannot keep.
 
-        A robot that stands still at its hover input (differential drive, Ackermann) holds
-        it.  A quadrotor at hover thrust keeps its tilt and accelerates (measured on
+        A robot that stands still at its hover input (differential drive, Ackermann) brakes
+        toward it: its forward speed falls by at most ``a_max dt`` per step where the robot
+        file bounds the acceleration (hover at once took agv_lab's cars from 0.1 m/s to rest
+        in one step, twice a_max dt, 23 times in 8 macro steps), with the other inputs at
+        hover; the first-move filter then takes the share of that speed the hard rows allow.
+        A quadrotor at hover thrust keeps its tilt and accelerates (measured on
         uav_lab, exact DMPC: hover inputs took robots from 0.15 to 0.8 m/s in three steps
         and into contact), so there the least-violating answer (a row it cannot keep) or
         the braking law (a failed solve) goes to the braking filter, which takes the least
         blend toward the brake that keeps the hard rows, as for the fast DMPC.
         """
         if self.model.capabilities.first_move_filter != "braking" or not self.cfg.hard_safety:
-            return self.model.hover_input()
+            u = self.model.hover_input().copy()
+            si, step = self.model.capabilities.speed_input_index, self.model.speed_step
+            if si is not None and np.isfinite(step):
+                previous = self._speed[i]
+                u[si] = np.sign(previous) * max(abs(previous) - step, 0.0)
+            return u
         if np.isfinite(sol.slack):
             return sol.u
         return self.model.braking_input(state)[0]

@@ -170,3 +170,32 @@ def test_exact_dmpc_quadrotor_brakes_after_a_failed_solve():
     # The braking law tilts back (hover thrust would hold the pitch and accelerate).
     braked, held = (np.asarray(model.step(x, v)).ravel() for v in (u, model.hover_input()))
     assert braked[7] < x[7] and braked[3] < held[3]
+
+
+def test_exact_dmpc_car_slows_within_a_max_after_a_failed_solve():
+    """A car at 0.1 m/s whose exact DMPC fails: the answer was hover (v = 0), a stop in one
+    step where a_max dt = 0.05 m/s (agv_lab: 23 such steps in 8 macro steps).  It brakes by
+    a_max dt per step instead, with no rows in the way, to rest in two steps."""
+    from crover_opt.micro.controller import ControlConfig
+    from crover_opt.micro.dmpc import DMPCSolution
+
+    model = model_for_robot(load_robot("ackermann"), dt=0.1)
+    ctl = SwarmController(model, 1, [], config=ControlConfig(solver="exact"))
+    n, si = ctl.horizon, model.capabilities.speed_input_index
+    step = model.speed_step
+    assert step == pytest.approx(0.05)
+
+    def failed(state, reference, **rows):
+        return DMPCSolution(np.zeros(model.n_u), np.tile(state, (n + 1, 1)),
+                            np.zeros((n, model.n_u)), np.inf, False, 0.0)
+
+    ctl._exact[0].solve = failed
+    ctl._speed[:] = 0.1                         # the speed applied last step
+    x = model.initial_state([0.0, 0.0])[None]
+    speeds = []
+    for _ in range(3):
+        u, report = ctl.step(x, np.zeros((1, 2)), np.zeros((1, n, 2)))
+        speeds.append(u[0, si])
+        assert report.failures == 1 and report.accel_breaks == 0
+        x = np.asarray(model.step(x[0], u[0])).T
+    np.testing.assert_allclose(speeds, [0.05, 0.0, 0.0], atol=1e-12)
