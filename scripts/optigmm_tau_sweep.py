@@ -22,45 +22,26 @@ size with its max/min over the sizes.
 from __future__ import annotations
 
 import argparse
-import json
-import time
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from optigmm_tolerance_sweep import load_run, replay_states  # scripts/ is on sys.path
 
 CANDIDATES = (1e-3, 3e-3, 1e-2, 3e-2)
 
 
 def replay(run: Path, tau: float, objective_tol: float | None, max_iterations: int | None):
-    from crover_opt import load_scenario
-    from crover_opt.gmm import GaussianMixture
-    from crover_opt.macro.optigmm import OBJECTIVE_TOL, solve_optigmm
-    from crover_opt.macro.planner import MacroPlanner
+    """``(metrics, rows)`` of :func:`replay_states` at ``tau``; ``None``: the run's
+    ``objective_tol`` (OptiGMM's default) and iteration cap."""
+    from crover_opt.macro.optigmm import OBJECTIVE_TOL
 
-    metrics = json.loads((run / "metrics.json").read_text())
-    steps = json.loads((run / "plan.json").read_text())["macro_steps"]
-    scenario = load_scenario(metrics["scenario"], robots=metrics["n_robots"],
-                             alpha=metrics["alpha"], kappa=metrics["kappa"])
-    planner = MacroPlanner(scenario)
-    p = planner.settings
-    previous, rows = None, []
-    for step in steps:
-        s = step["state"]
-        state = GaussianMixture(np.array(s["weights"]), np.array(s["means"]),
-                                np.array(s["covariances"]))
-        problem = planner.problem(state)
-        t0 = time.perf_counter()
-        res = solve_optigmm(
-            problem, tau=tau, gamma=p.gamma, eta=p.eta,
-            max_iterations=p.max_iterations if max_iterations is None else max_iterations,
-            warm_start=previous,
-            objective_tol=OBJECTIVE_TOL if objective_tol is None else objective_tol)
-        rows.append({"iterations": res.iterations, "time_s": time.perf_counter() - t0,
-                     "objective": res.objective, "violation": res.max_cvar_violation,
-                     "status": res.status})
-        previous = (problem.flows, res.flows)
-    return metrics, rows
+    metrics, steps, planner = load_run(run)
+    options = {"tau": tau,
+               "objective_tol": OBJECTIVE_TOL if objective_tol is None else objective_tol}
+    if max_iterations is not None:
+        options["max_iterations"] = max_iterations
+    return metrics, replay_states(planner, steps, **options)
 
 
 def main(argv=None) -> int:

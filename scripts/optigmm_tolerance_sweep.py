@@ -29,36 +29,49 @@ import numpy as np
 CANDIDATES = (1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4)
 
 
-def replay(run: Path, tols) -> dict:
+def load_run(run: Path):
+    """A finished run's ``(metrics, macro steps of plan.json, MacroPlanner)``."""
     from crover_opt import load_scenario
-    from crover_opt.gmm import GaussianMixture
-    from crover_opt.macro.optigmm import solve_optigmm
     from crover_opt.macro.planner import MacroPlanner
 
     metrics = json.loads((run / "metrics.json").read_text())
     steps = json.loads((run / "plan.json").read_text())["macro_steps"]
     scenario = load_scenario(metrics["scenario"], robots=metrics["n_robots"],
                              alpha=metrics["alpha"], kappa=metrics["kappa"])
-    planner = MacroPlanner(scenario)
+    return metrics, steps, MacroPlanner(scenario)
+
+
+def replay_states(planner, steps, **solve_options) -> list[dict]:
+    """OptiGMM on each recorded state in order, the warm start carried from step to step
+    as in a run; ``solve_options`` override the planner's settings (tau, gamma, eta,
+    max_iterations) and pass the rest (objective_tol) to :func:`solve_optigmm`."""
+    from crover_opt.gmm import GaussianMixture
+    from crover_opt.macro.optigmm import solve_optigmm
+
     p = planner.settings
-    out = {}
-    for tol, max_it in [*((t, p.max_iterations) for t in tols), (0.0, 300)]:
-        previous, rows = None, []
-        for step in steps:
-            s = step["state"]
-            state = GaussianMixture(np.array(s["weights"]), np.array(s["means"]),
-                                    np.array(s["covariances"]))
-            problem = planner.problem(state)
-            t0 = time.perf_counter()
-            res = solve_optigmm(problem, tau=p.tau, gamma=p.gamma, eta=p.eta,
-                                max_iterations=max_it, warm_start=previous, objective_tol=tol)
-            rows.append({"iterations": res.iterations, "time_s": time.perf_counter() - t0,
-                         "objective": res.objective, "scale": problem.cost_scale,
-                         "violation": res.max_cvar_violation,
-                         "status": res.status})
-            previous = (problem.flows, res.flows)
-        out[tol] = rows
-    return out
+    options = {"tau": p.tau, "gamma": p.gamma, "eta": p.eta,
+               "max_iterations": p.max_iterations, **solve_options}
+    previous, rows = None, []
+    for step in steps:
+        s = step["state"]
+        state = GaussianMixture(np.array(s["weights"]), np.array(s["means"]),
+                                np.array(s["covariances"]))
+        problem = planner.problem(state)
+        t0 = time.perf_counter()
+        res = solve_optigmm(problem, warm_start=previous, **options)
+        rows.append({"iterations": res.iterations, "time_s": time.perf_counter() - t0,
+                     "objective": res.objective, "scale": problem.cost_scale,
+                     "violation": res.max_cvar_violation,
+                     "status": res.status})
+        previous = (problem.flows, res.flows)
+    return rows
+
+
+def replay(run: Path, tols) -> dict:
+    _, steps, planner = load_run(run)
+    max_iterations = planner.settings.max_iterations
+    return {tol: replay_states(planner, steps, objective_tol=tol, max_iterations=max_it)
+            for tol, max_it in [*((t, max_iterations) for t in tols), (0.0, 300)]}
 
 
 def main(argv=None) -> int:
