@@ -95,6 +95,16 @@ def value_functional(graph, node_cost) -> np.ndarray:
 class CCADOCPlanner(MacroPlanner):
     """The macroscopic stage of CC-ADOC with C-ROVER's interface (``plan``, ``estimate``...)."""
 
+    # EstGMM as Alg. 1 is written (the inliers keep the plan's weights), not C-ROVER's robot
+    # counts.  A greedy step moves a share of a component one cell; the APF does not pull
+    # any robot out of a crowd toward a lighter neighbour, so the counts report the move
+    # undone and the next LP starts where the last one did.  scenario1, file seed, closed
+    # loop at run code e045653: 25 robots stop at 64 % after 600 s (the last 14 macro steps
+    # plan 0.059 of a 0.20 component one cell east and see 0.20 back where it was) and 50
+    # arrive in 402 s with D = 208 m; with the plan's weights 25 arrive in 269 s and 50 in
+    # 271 s with D = 170 m (docs/design-notes.md, "CC-ADOC").
+    inlier_weights = "plan"
+
     def __init__(self, scenario, *, horizon: int = 1, occupancy_penalty: float =
                  OCCUPANCY_PENALTY) -> None:
         super().__init__(scenario, kappa=0.0)

@@ -40,6 +40,11 @@ class MacroPlanner:
     solver : QP solver of OptiGMM (``clarabel`` or ``osqp``)
     """
 
+    # EstGMM's weights of the inliers (:func:`~crover_opt.macro.estimation.est_gmm`): the
+    # robots' counts, which keep the component count, and t_p, flat in N_r
+    # (docs/design-notes.md, "EstGMM").
+    inlier_weights: str = "counts"
+
     def __init__(self, scenario, *, kappa: float | None = None, solver: str = "clarabel"):
         self.settings = scenario.planner
         self.swarm = scenario.swarm
@@ -79,7 +84,7 @@ class MacroPlanner:
         of outliers at least ``min_component_weight`` heavy stay components of their own.
         """
         eta = outlier_threshold(planned, self.settings.outlier_threshold)
-        est = est_gmm(self.gcs, positions, planned, eta)
+        est = est_gmm(self.gcs, positions, planned, eta, inlier_weights=self.inlier_weights)
         merged = est.gmm.merged_small(self.settings.min_component_weight)
         return EstGMMResult(merged, est.outliers, est.outlier_gcs)
 

@@ -332,7 +332,7 @@ def _stop_reason(cfg: LoopConfig, sw, swarm: SimulatedSwarm, tally: Tally, wall0
 @contextmanager
 def _interruptible():
     """SIGINT (Ctrl-C) and SIGTERM while the loop runs: a flag, which the loop reads after
-    every control step and every macro plan; a second signal raises KeyboardInterrupt.
+    every control step and before every macro plan; a second signal raises KeyboardInterrupt.
 
     The default KeyboardInterrupt is raised wherever the main thread happens to be: inside
     a compiled kernel it became ``SystemError: CPUDispatcher(<function _unicycle_rollout>)

@@ -1,7 +1,7 @@
-"""The paper's 25-robot runs of FC, Tube and PC complete scenario1 (Table II).
+"""The paper's 25-robot runs of FC, Tube, PC and CC-ADOC complete scenario1 (Table II).
 
-``crover run scenario1 --robots 25 --method fc|tube|pc``: every robot arrives without contact
-and the command exits 0 (a few minutes each on two cores, hence ``slow``).
+``crover run scenario1 --robots 25 --method fc|tube|pc|cc-adoc``: every robot arrives
+without contact and the command exits 0 (a few minutes each on two cores, hence ``slow``).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from crover_opt.cli import main
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", ["fc", "tube", "pc"])
+@pytest.mark.parametrize("method", ["fc", "tube", "pc", "cc-adoc"])
 def test_scenario1_with_25_robots_completes(method, tmp_path):
     out = tmp_path / method
     status = main(["run", "scenario1", "--robots", "25", "--method", method,

@@ -138,3 +138,26 @@ def test_greedy_plan_reaches_the_target_on_scenario1(scenario1):
     steps = macro_rollout(scenario1, planner=planner, max_steps=30)
     assert planner.at_target(planner.next_state(steps[-1].result))
     assert all(s.result.status == "converged" for s in steps)
+
+
+def test_estimate_keeps_the_plans_weights(cc_planner):
+    """CC-ADOC's EstGMM is Alg. 1 as written: robots that crowd one component of a plan
+    that moved a share of it one cell on leave the plan's weights as they are; C-ROVER's
+    robot counts give the whole mass back to the crowded one and undo the move."""
+    from crover_opt.gmm import GaussianMixture
+    from crover_opt.macro.estimation import est_gmm, outlier_threshold
+
+    gcs = cc_planner.gcs
+    a = 100
+    b = int(np.argmin(np.linalg.norm(gcs.means - (gcs.means[a] + [10.0, 0.0]), axis=1)))
+    assert np.allclose(gcs.means[b] - gcs.means[a], [10.0, 0.0])
+    planned = GaussianMixture([0.75, 0.25], gcs.means[[a, b]], gcs.covariances[[a, b]])
+    positions = np.random.default_rng(0).multivariate_normal(
+        gcs.means[a], gcs.covariances[a] * 0.25, 25)
+    est = cc_planner.estimate(positions, planned)
+    assert not est.outliers.any()
+    moved = np.all(est.gmm.means == gcs.means[b], axis=1)
+    assert est.gmm.weights[moved].sum() == pytest.approx(0.25)
+    eta = outlier_threshold(planned, cc_planner.settings.outlier_threshold)
+    counts = est_gmm(gcs, positions, planned, eta, inlier_weights="counts").gmm
+    assert not np.all(counts.means == gcs.means[b], axis=1).any()
