@@ -323,13 +323,17 @@ class SwarmController:
         of robots that stand blocked are turned to the right about their positions.
 
         Blocked: slower than ``STILL_SPEED v_max`` (the true planar velocity, not the
-        measured positions, which may be noisy) while the first reference is more than a
-        radius away and some neighbour is within contact range, for ``blocked_after``
-        seconds in a row.  Returns the references (a copy where changed).
+        measured positions, which may be noisy) while the horizon's last reference is more
+        than a radius away and some neighbour is within contact range, for
+        ``blocked_after`` seconds in a row.  (The last reference, not the first: every
+        macro step's waypoints start at the robot, so the first is under a radius away at
+        each plan.  On narrow_passages a plan comes every 1.4 s, under ``blocked_after``,
+        and the rule never fired: 48 robots stood jammed at a passage mouth from 40 s to
+        the 300 s bound.)  Returns the references (a copy where changed).
         """
         cfg, dt = self.cfg, self.model.dt
         speed = np.linalg.norm(np.asarray(velocities, dtype=float), axis=1)
-        wants = np.linalg.norm(references[:, 0] - p, axis=1) > self.model.radius
+        wants = np.linalg.norm(references[:, -1] - p, axis=1) > self.model.radius
         crowded = np.zeros(len(p), dtype=bool)
         crowded[close[0]] = True
         if active is not None:

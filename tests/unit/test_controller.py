@@ -10,13 +10,15 @@ from crover_opt.micro.models import model_for_robot
 from crover_opt.scenario import load_robot
 
 
-def exchange(n_robots, circle_radius, steps, bias=0.3, config=None):
+def exchange(n_robots, circle_radius, steps, bias=0.3, config=None, plan_every=None):
     """Differential-drive robots on a circle drive to their antipodes through the centre.
 
     The waypoints head for the goal turned ``bias`` radians to the right while the goal is
     more than 2 m away (the right-hand rule that breaks the perfect symmetry, the role of
     the random perturbation in RVO2's examples): without it every robot reaches the centre
-    at once and all of them stop there, safely and for ever.
+    at once and all of them stop there, safely and for ever.  With ``plan_every`` = k the
+    first waypoint sits on the robot every k steps, as at the start of each macro step of
+    the closed loop (the APF waypoints start where the robots are).
     """
     model = model_for_robot(load_robot("differential_drive"), dt=0.1)
     angle = 2 * np.pi * np.arange(n_robots) / n_robots
@@ -27,7 +29,7 @@ def exchange(n_robots, circle_radius, steps, bias=0.3, config=None):
     v = np.zeros((n_robots, 2))
     worst, failures = np.inf, 0
     step_all = model.step.map(n_robots)
-    for _ in range(steps):
+    for step in range(steps):
         if np.all(np.linalg.norm(x[:, :2] - goal, axis=1) < 0.5):
             break                                        # all arrived: nothing moves now
         to_goal = goal - x[:, :2]
@@ -38,6 +40,8 @@ def exchange(n_robots, circle_radius, steps, bias=0.3, config=None):
                         s * to_goal[:, 0] + c * to_goal[:, 1]]
         reach = np.minimum(dist, model.v_max * model.dt * np.arange(1, 17)[None, :])
         refs = x[:, None, :2] + (to_goal / np.maximum(dist, 1e-9))[:, None] * reach[..., None]
+        if plan_every is not None and step % plan_every == 0:
+            refs[:, 0] = x[:, :2]
         u, report = ctl.step(x, v, refs)
         failures += report.failures
         new = np.asarray(step_all(x.T, u.T)).T
@@ -64,6 +68,22 @@ def test_antipodal_exchange_without_contact(n_robots, circle_radius, steps):
     # 37 % and a ring standing still around the centre; with perfectly symmetric waypoints
     # 0 %: test_symmetric_exchange_jams_without_detours_and_not_with_them).
     assert arrived >= (0.9 if n_robots == 100 else 1.0)
+
+
+def test_crossing_jam_breaks_when_plans_come_faster_than_blocked_after():
+    """Four robots crossing with straight waypoints (perfect symmetry) press at each other
+    for good without the right-hand rule; with it they pass, also when a new plan puts the
+    first waypoint on the robot every 1.4 s, under ``blocked_after`` (narrow_passages' macro
+    step: the rule's timer was reset by each such plan and never fired, and 48 robots
+    stood jammed at a passage mouth from 40 s to the 300 s bound)."""
+    from crover_opt.micro.controller import ControlConfig
+
+    _, arrived, _ = exchange(4, 3.0, 400, bias=0.0, plan_every=14,
+                             config=ControlConfig(detour_angle=None))
+    assert arrived == 0.0
+    worst, arrived, failures = exchange(4, 3.0, 400, bias=0.0, plan_every=14)
+    assert worst >= 0.0 and failures == 0
+    assert arrived == 1.0
 
 
 @pytest.mark.slow
