@@ -269,6 +269,7 @@ def run_one(spec: RunSpec, out_dir: str) -> dict:
 
     out = Path(out_dir)
     row = _spec_row(spec)
+    worker_threads()
     try:
         from .runspec import execute
 
@@ -282,6 +283,29 @@ def run_one(spec: RunSpec, out_dir: str) -> dict:
         atomic_write_json(out / "failed.json", {**row, "status": "failed", "error": message,
                                                 "traceback": traceback.format_exc()})
         return {**row, "status": "failed", "error": message}
+
+
+def worker_threads() -> int:
+    """On a Dask worker, numba's parallel loops (the control step's batched QPs) limited to
+    the worker's own threads; returns the number numba uses now.
+
+    Dask sets OMP/MKL/OpenBLAS to one thread in its workers but not numba, which takes
+    every core: two workers on two cores ran four busy threads, and the planning of one
+    run waited for the other's control step.  scenario1 and scenario2 at 1000 robots side
+    by side: t_p per macro step 0.263 and 0.217 s with numba's two threads each, 0.082 and
+    0.074 s with one (alone: 0.071 and 0.072 s), the loops' t 182 and 220 s against 147
+    and 194 s, the trajectories the same.  Outside a worker nothing changes.
+    """
+    import numba
+
+    try:
+        from distributed import get_worker
+
+        threads = get_worker().state.nthreads
+    except (ImportError, ValueError):
+        return numba.get_num_threads()
+    numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+    return numba.get_num_threads()
 
 
 def _spec_row(spec: RunSpec) -> dict:

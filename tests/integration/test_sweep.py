@@ -129,6 +129,23 @@ def test_existing_scheduler(tmp_path):
     assert row["run_id"] == "uav_lab-pc-n4-s3" and row["status"] == "done"
 
 
+def test_a_worker_runs_numba_on_its_own_threads():
+    """Numba's parallel loops keep to a worker's threads (Dask limits OMP/BLAS, not
+    numba): 1 in a one-thread worker process, 2 in a two-thread one; outside a worker
+    numba keeps what it had."""
+    import numba
+    from dask.distributed import Client, LocalCluster
+
+    from crover_opt.sweep import worker_threads
+
+    assert worker_threads() == numba.get_num_threads()
+    for threads in (1, 2):
+        with LocalCluster(n_workers=1, threads_per_worker=threads, dashboard_address=":0",
+                          processes=True) as cluster, Client(cluster) as client:
+            assert client.submit(worker_threads, pure=False).result() == min(
+                threads, numba.config.NUMBA_NUM_THREADS)
+
+
 @pytest.mark.parametrize("text, field", [
     ('[grid]\nscenarios = ["uav_lab"]\nmethods = ["magic"]\n', "grid.methods"),
     ('[grid]\nrobots = [4]\n', "grid.scenarios"),
