@@ -227,6 +227,7 @@ class SwarmController:
         else:
             u = np.empty((len(x), self.model.n_u))
             failed = np.zeros(len(x), dtype=bool)
+            si, step = caps.speed_input_index, self.model.speed_step
             for i, ctl in enumerate(self._exact):
                 if active is not None and not active[i]:
                     u[i] = self.model.hover_input()
@@ -240,6 +241,11 @@ class SwarmController:
                 if not np.isfinite(sol.slack) or (sol.slack > 1e-3 and self.cfg.hard_safety):
                     u[i] = self._brake(i, x[i], sol)
                     failed[i] = True
+                if si is not None and np.isfinite(step):
+                    # a_max on the move applied now, from the speed applied last step, as
+                    # the fast DMPC does: the DMPC's own row starts from its last answer
+                    # (not the filtered or reversing speed) and holds to Ipopt's tolerance
+                    u[i, si] = np.clip(u[i, si], self._speed[i] - step, self._speed[i] + step)
         t4 = time.perf_counter()
         if not self.cfg.hard_safety:
             pass

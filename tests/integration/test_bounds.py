@@ -55,9 +55,7 @@ def test_quadrotor_horizontal_speed_within_v_max(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", [
     "ddr_lab",
-    pytest.param("agv_lab", marks=pytest.mark.xfail(strict=True, reason=(
-        "known defect (at faf41fc 0.100 m/s): the speed-scaling filter still changes a car's "
-        "speed by up to 0.059 m/s in a step where a_max dt = 0.05 (safety first)"))),
+    "agv_lab",
     "uav_lab"])
 def test_lab_bounds_hold(tmp_path, scenario):
     _check_bounds(_run(tmp_path, scenario, 8), scenario)

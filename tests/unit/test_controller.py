@@ -104,7 +104,7 @@ def test_symmetric_exchange_jams_without_detours_and_not_with_them():
     assert arrived >= 0.9
 
 
-def _car_facing_wall(recovery: bool, behind_wall: bool = False):
+def _car_facing_wall(recovery: bool, behind_wall: bool = False, solver: str = "auto"):
     from crover_opt.geometry import Polygon
     from crover_opt.micro.controller import ControlConfig
 
@@ -112,7 +112,8 @@ def _car_facing_wall(recovery: bool, behind_wall: bool = False):
     walls = [Polygon.from_vertices([[0.3, -2], [1.0, -2], [1.0, 2], [0.3, 2]])]
     if behind_wall:
         walls.append(Polygon.from_vertices([[-0.6, -2], [-0.3, -2], [-0.3, 2], [-0.6, 2]]))
-    ctl = SwarmController(model, 1, walls, config=ControlConfig(recovery=recovery))
+    ctl = SwarmController(model, 1, walls,
+                          config=ControlConfig(recovery=recovery, solver=solver))
     x = np.array([[0.0, 0.0, 0.0, 0.0]])             # facing +x, the wall 0.3 m ahead
     ref = np.tile([[1.5, 0.4]], (1, ctl.horizon, 1))  # a target beyond the wall, up-left
     return model, ctl, x, ref
@@ -135,6 +136,22 @@ def test_stuck_car_backs_up_with_wheels_turned_away():
     assert back - k <= int(np.ceil((speeds[0] + 0.6 * model.v_max) / model.speed_step))
     # the reference lies to the left (heading error > 0): backing up, the wheels turn right
     assert inputs[back][1] < 0
+
+
+def test_exact_dmpc_car_keeps_a_max_after_reversing():
+    """The exact DMPC's first move of a car keeps within a_max dt of the speed applied last
+    step: after the reversing manoeuvre (-0.6 v_max) its first forward move is at most
+    a_max dt faster.  (Its a_max row starts from its own last answer: agv_lab's cars
+    jumped from -0.06 to +0.1 m/s in one step.)"""
+    model, ctl, x, ref = _car_facing_wall(recovery=True, solver="exact")
+    speeds = []
+    for _ in range(80):
+        u, report = ctl.step(x, np.zeros((1, 2)), ref)   # the car is held where it is
+        speeds.append(u[0, 0])
+    speeds = np.array(speeds)
+    assert speeds.min() < -0.5 * model.v_max            # it reversed
+    assert np.any(speeds[np.argmin(speeds):] > 0)       # and went forward again after
+    assert np.abs(np.diff(speeds)).max() <= model.speed_step + 1e-12
 
 
 def test_no_recovery_when_disabled_and_reversing_stays_safe():
