@@ -13,14 +13,17 @@ $(STAMP): pyproject.toml requirements.lock
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.lock -e '.[test]'
+	$(PY) scripts/compile_kernels.py
 	touch $(STAMP)
 
 run: $(STAMP)
 	$(VENV)/bin/crover run
 
-# Unit and integration tests; benchmarks and slow checks are deselected.
+# Unit and integration tests; benchmarks and slow checks are deselected.  They run in
+# TEST_WORKERS processes (pytest-xdist; 2: the CI machine's cores), each test on its own.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PYTEST) -q -m "not slow" --ignore=tests/benchmarks -p no:cacheprovider
+	$(PYTEST) -q -m "not slow" --ignore=tests/benchmarks -p no:cacheprovider -n $(TEST_WORKERS)
 
 test-slow: $(STAMP)
 	$(PYTEST) -q -m slow --ignore=tests/benchmarks -p no:cacheprovider

@@ -1,0 +1,33 @@
+"""Compile the controller's numba kernels into their disk cache, once per environment.
+
+``make`` runs this right after installing the package, as pip compiles the ``.py`` files
+to bytecode: the kernels are compiled for every bundled robot model
+(:func:`crover_opt.micro.warmup.warm_up`) and numba caches them beside their sources
+(``crover_opt/micro/__pycache__``), so the first run and the first tests only load them.
+On the 2-core machine compiling takes about a minute; loading, a fraction of a second.
+
+    python scripts/compile_kernels.py
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from crover_opt.micro.models import model_for_robot
+from crover_opt.micro.warmup import warm_up
+from crover_opt.scenario import bundled_robots, load_robot
+
+
+def main() -> int:
+    t0 = time.perf_counter()
+    warm_up(None)                       # the QP kernels every model uses
+    for name in bundled_robots():       # and each model's own (the closed-form rollouts)
+        warm_up(model_for_robot(load_robot(name)))
+    print(f"numba kernels compiled or loaded from the cache in "
+          f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
