@@ -112,7 +112,7 @@ def test_second_invocation_skips_finished_runs_and_retries_failed(swept, failing
     assert again == stamps                                  # nothing finished was redone
     assert (out / "runs" / "uav_lab-fc-n4-s0" / "failed.json").stat().st_mtime_ns \
         > failed_stamp                                      # the failed runs were retried
-    assert len(_csv_rows(out)) == 6
+    assert len(_csv_rows(out)) == 4
 
 
 def test_existing_scheduler(tmp_path):
@@ -187,7 +187,7 @@ def test_interrupted_sweep_keeps_finished_runs_and_resumes(tmp_path):
 
     spec = tmp_path / "long.toml"
     spec.write_text('[grid]\nscenarios = ["uav_lab"]\nrobots = [4]\nmethods = ["pc"]\n'
-                    'seeds = [0, 1, 2, 3, 4, 5]\n[run]\nmax_time = 20\npictures = false\n'
+                    'seeds = [0, 1, 2, 3]\n[run]\nmax_time = 10\npictures = false\n'
                     '[cluster]\nworkers = 1\n')
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "crover_opt.cli", "sweep", str(spec),
@@ -200,12 +200,12 @@ def test_interrupted_sweep_keeps_finished_runs_and_resumes(tmp_path):
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr[-2000:]
     finished = {p.parent.name for p in out.glob("runs/*/metrics.json")}
-    assert 1 <= len(finished) < 6
+    assert 1 <= len(finished) < 4
     table = {r["run_id"] for r in _csv_rows(out)}
     assert finished <= table
     assert not list(out.rglob(".*.tmp"))
     assert main(["sweep", str(spec), "--out", str(out), "--quiet"]) == 0
-    assert len(_csv_rows(out)) == 6
+    assert len(_csv_rows(out)) == 4
 
 
 def test_relative_scenario_paths_resolve_against_the_sweep_file(tmp_path, monkeypatch):

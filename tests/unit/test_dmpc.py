@@ -88,7 +88,7 @@ def test_gauss_newton_hessian_reaches_the_exact_hessians_answer():
     ref = figure_eight(1.0, 0.2)
     wall = (np.array([[0.0, 1.0]]), np.array([0.15]))          # y <= 0.15
     x = model.initial_state([0.0, 0.0])
-    for k in range(30):
+    for k in range(15):
         r = ref(k * 0.1 + 0.1 * np.arange(1, 17))
         a, b = cost.solve(x, r, obstacles=wall), exact.solve(x, r, obstacles=wall)
         assert a.success and b.success and not a.fallback

@@ -50,9 +50,12 @@ def test_input_box_holds(model):
 
 
 @pytest.mark.parametrize("name,amplitude,speed,steps,tol", [
-    # measured gaps 0.65 mm and 3.2 mm; the tolerances leave a factor of about 3
-    ("ackermann", 1.5, 0.06, 300, 2e-3),
-    ("quadrotor", 1.0, 0.2, 150, 1e-2),
+    # measured gaps 0.65 mm and 3.2 mm over the long runs (make test-slow); the tolerances
+    # leave a factor of about 3, and are the same for the first third of each run
+    ("ackermann", 1.5, 0.06, 100, 2e-3),
+    ("quadrotor", 1.0, 0.2, 50, 1e-2),
+    pytest.param("ackermann", 1.5, 0.06, 300, 2e-3, marks=pytest.mark.slow),
+    pytest.param("quadrotor", 1.0, 0.2, 150, 1e-2, marks=pytest.mark.slow),
 ])
 def test_fast_and_exact_agree_for_the_other_models(name, amplitude, speed, steps, tol):
     model = model_for_robot(load_robot(name), dt=0.1)
