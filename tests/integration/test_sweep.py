@@ -112,7 +112,7 @@ def test_second_invocation_skips_finished_runs_and_retries_failed(swept, failing
     assert again == stamps                                  # nothing finished was redone
     assert (out / "runs" / "uav_lab-fc-n4-s0" / "failed.json").stat().st_mtime_ns \
         > failed_stamp                                      # the failed runs were retried
-    assert len(_csv_rows(out)) == 4
+    assert len(_csv_rows(out)) == 6
 
 
 def test_existing_scheduler(tmp_path):
