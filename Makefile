@@ -20,10 +20,15 @@ run: $(STAMP)
 	$(VENV)/bin/crover run
 
 # Unit and integration tests; benchmarks and slow checks are deselected.  They run in
-# TEST_WORKERS processes (pytest-xdist; 2: the CI machine's cores), each test on its own.
+# TEST_WORKERS processes (pytest-xdist; 2: the CI machine's cores), each test on its own,
+# each process (and what it starts: notebook kernels, `crover` runs) on one thread of
+# numba and BLAS: with numba's two threads in each of two workers the cores were
+# oversubscribed and a parallel loop waited at its barrier for a descheduled thread
+# (notebook 04 took 52 s beside the other worker, 17 s alone).
 TEST_WORKERS ?= 2
+TEST_THREADS := NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 test: $(STAMP)
-	$(PYTEST) -q -m "not slow" --ignore=tests/benchmarks -p no:cacheprovider -n $(TEST_WORKERS)
+	$(TEST_THREADS) $(PYTEST) -q -m "not slow" --ignore=tests/benchmarks -p no:cacheprovider -n $(TEST_WORKERS)
 
 test-slow: $(STAMP)
 	$(PYTEST) -q -m slow --ignore=tests/benchmarks -p no:cacheprovider
