@@ -75,7 +75,8 @@ def test_orca_row_limits_the_first_velocity():
     assert sol.slack <= 1e-6
 
 
-def test_gauss_newton_hessian_reaches_the_exact_hessians_answer():
+@pytest.mark.parametrize("states", [15, pytest.param(30, marks=pytest.mark.slow)])
+def test_gauss_newton_hessian_reaches_the_exact_hessians_answer(states):
     """The quadrotor's default (the cost's Hessian only) against the exact Hessian of the
     Lagrangian: the same KKT point at states along a figure-eight, with a wall row (both
     solved to a tight tolerance: at the default 1e-6 the weakly weighted last inputs of the
@@ -88,7 +89,7 @@ def test_gauss_newton_hessian_reaches_the_exact_hessians_answer():
     ref = figure_eight(1.0, 0.2)
     wall = (np.array([[0.0, 1.0]]), np.array([0.15]))          # y <= 0.15
     x = model.initial_state([0.0, 0.0])
-    for k in range(15):
+    for k in range(states):     # the wall row binds within the first 15 (make test)
         r = ref(k * 0.1 + 0.1 * np.arange(1, 17))
         a, b = cost.solve(x, r, obstacles=wall), exact.solve(x, r, obstacles=wall)
         assert a.success and b.success and not a.fallback
