@@ -381,13 +381,17 @@ def convergence_claim(data: dict | None, tolerance: float) -> Claim:
                      "feasible", NO_DATA, "not computed")
     states = data["states"]
     gaps = [s["record"]["relative_gap"] for s in states]
-    feasible = [max(s["max_cvar_history"], default=0.0) <= 0.0 and
+    epsilon = float(data.get("epsilon", 0.0))
+    feasible = [max(s["max_cvar_history"], default=epsilon) <= epsilon and
                 s["record"]["optigmm"]["max_cvar_violation"] == 0 for s in states]
     ok = [g is not None and g <= tolerance for g in gaps]
+    binding = sum(s["record"]["binding_cvar_rows"] > 0 for s in states)
     return Claim(
         "VI-C", f"OptiGMM reaches Ipopt's best answer (relative gap <= {tolerance:g}) with "
         "every iterate feasible", _tally([a and b for a, b in zip(ok, feasible, strict=True)]),
-        "; ".join(f"macro step {s['record']['macro_step']}: "
+        f"{binding} of {len(states)} states with a binding CVaR row; "
+        + "; ".join(f"{s.get('scenario', 'scenario1')} macro step "
+                  f"{s['record']['macro_step']}: "
                   f"{s['record']['binding_cvar_rows']} binding CVaR rows, gap "
                   + ("none (no feasible Ipopt start)" if g is None else f"{g:+.2e}")
                   + f", OptiGMM {s['record']['optigmm']['time_s']:.2f} s vs Ipopt "

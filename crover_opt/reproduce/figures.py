@@ -139,17 +139,17 @@ def convergence_figure(out: Path, data: dict | None) -> Path:
     axes = fig.subplots(1, 3)
     for s in (data or {}).get("states", []):
         rec = s["record"]
-        index = rec["macro_step"]
+        index = f"{s.get('scenario', 'scenario1')} {rec['macro_step']}"
         obj = np.array(s["objective_history"], float)
         cvar = np.array(s["max_cvar_history"], float)
         best = rec["ipopt"]["objective"]
         it = np.arange(len(obj))
-        line, = axes[0].plot(it, obj, marker="o", label=f"OptiGMM, macro step {index}")
+        line, = axes[0].plot(it, obj, marker="o", label=f"OptiGMM, {index}")
         if best is not None:
             axes[0].axhline(best, linestyle="--", color=line.get_color(), linewidth=0.8)
             rel = np.abs(obj - best) / max(1.0, abs(best))
-            axes[2].semilogy(it, np.maximum(rel, 1e-12), marker="o", label=f"step {index}")
-        axes[1].plot(np.arange(len(cvar)), cvar, marker="o", label=f"step {index}")
+            axes[2].semilogy(it, np.maximum(rel, 1e-12), marker="o", label=index)
+        axes[1].plot(np.arange(len(cvar)), cvar, marker="o", label=index)
     axes[0].set_ylabel("objective (9a) (dashed: Ipopt's best)")
     axes[1].axhline((data or {}).get("epsilon", 0.0), color="k", linewidth=0.8)
     axes[1].set_ylabel("max exact CVaR over obstacles (m); line: epsilon")
@@ -158,7 +158,9 @@ def convergence_figure(out: Path, data: dict | None) -> Path:
         ax.set_xlabel("OptiGMM iteration")
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
-    fig.suptitle(f"OptiGMM vs Ipopt on (P), scenario1, {(data or {}).get('robots')} robots",
+    names = ", ".join((data or {}).get("scenarios", ["scenario1"]))
+    fig.suptitle(f"OptiGMM vs Ipopt on (P) at macro steps where (9i) binds ({names}; "
+                 f"{(data or {}).get('robots')} robots); legend: scenario, macro step",
                  fontsize=10)
     fig.tight_layout()
     return save_figure(fig, out / "fig_convergence.png", dpi=100)

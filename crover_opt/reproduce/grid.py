@@ -9,7 +9,7 @@ run id without ``-s``), the others are 1, 2, ...  Parts of the grid (``--only``)
 ``fig7``         scenario2 at ``alpha_robots``, alpha = 0.05 and 0.3 (Fig. 7)
 ``table4``       narrow_passages at ``kappa_robots``: ``kappa0`` and ``crover`` at kappa 5, 10
 ``table5``       the three lab scenarios with the exact DMPC (Table V)
-``convergence``  OptiGMM against Ipopt on scenario1 (no closed-loop runs)
+``convergence``  OptiGMM against Ipopt on scenario1, scenario2, narrow_passages (no runs)
 """
 
 from __future__ import annotations
@@ -53,7 +53,8 @@ class Profile:
     max_wall_time: float | None = None                   # per run, seconds
     figure_size: int = 250                               # Fig. 6: largest size up to this
     crosscheck_robots: int = 25
-    crosscheck_states: int = 3                           # 0: no convergence figure
+    crosscheck_states: int = 2                           # per scenario; 0: no figure
+    crosscheck_scenarios: tuple[str, ...] = ("scenario1", "scenario2", "narrow_passages")
     crosscheck_starts: int = 8
     workers: int = 2
 
@@ -77,7 +78,7 @@ QUICK = Profile("quick", sizes=(6, 10),
                 alpha_robots=10, alpha_seeds=2, kappa_robots=10, kappa_seeds=1,
                 lab_robots={"ddr_lab": 4, "agv_lab": 3, "uav_lab": 3}, lab_seeds=1,
                 lab_max_time=60.0, max_wall_time=300.0, crosscheck_robots=10, crosscheck_states=1,
-                crosscheck_starts=2)
+                crosscheck_starts=2, crosscheck_scenarios=("scenario1",))
 FULL = Profile("full", sizes=(25, 50, 250, 500, 1000),
                seeds={"crover": 3, "fc": 5, "tube": 5, "pc": 1, "cc-adoc": 1},
                alpha_robots=1000, alpha_seeds=3, kappa_robots=250, kappa_seeds=3,

@@ -116,8 +116,9 @@ def reproduce(out, profile: Profile = QUICK, *, progress: bool = True, client=No
     results = _records(out, grid, planned, rows, stale_of=stale_of)
     wanted = only is None or "convergence" in only
     conv = load_or_compute(out, profile.crosscheck_robots, profile.crosscheck_states,
-                           profile.crosscheck_starts, stale_of=stale_of,
-                           refresh_stale=run_missing and wanted) \
+                           profile.crosscheck_starts, profile.crosscheck_scenarios,
+                           stale_of=stale_of, refresh_stale=run_missing and wanted,
+                           progress=progress) \
         if wanted or (out / "convergence.json").is_file() else None
     written = {
         "table2": comparison_table(out, grid, results, "table2"),

@@ -262,8 +262,12 @@ def convergence_table(out: Path, data: dict | None) -> list[Path]:
         for i, obj in enumerate(s["objective_history"]):
             cvar = s["max_cvar_history"][i] if i < len(s["max_cvar_history"]) else None
             rel = abs(obj - best) / max(1.0, abs(best)) if best is not None else None
-            rows.append([rec["macro_step"], i, obj, cvar, best, rel])
-    return write_table(out, "fig_convergence", "OptiGMM iterations against Ipopt (scenario1, "
-                       f"{(data or {}).get('robots')} robots)",
-                       ["macro step", "iteration", "objective", "max exact CVaR (m)",
-                        "Ipopt best objective", "relative gap"], rows)
+            rows.append([s.get("scenario", "scenario1"), rec["macro_step"],
+                         rec["binding_cvar_rows"], i, obj, cvar, best, rel,
+                         rec["optigmm"]["time_s"], rec["ipopt"]["time_s"]])
+    names = ", ".join((data or {}).get("scenarios", ["scenario1"]))
+    return write_table(out, "fig_convergence", f"OptiGMM iterations against Ipopt ({names}, "
+                       f"{(data or {}).get('robots')} robots; times: the whole solve)",
+                       ["scenario", "macro step", "binding CVaR rows", "iteration",
+                        "objective", "max exact CVaR (m)", "Ipopt best objective",
+                        "relative gap", "OptiGMM time (s)", "Ipopt time (s)"], rows)

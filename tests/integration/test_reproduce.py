@@ -207,10 +207,13 @@ def test_quick_convergence_is_monotone_and_feasible(quick):
     out, _ = quick
     rows = _rows(out / "fig_convergence.csv")
     assert rows
-    objective = [float(r["objective"]) for r in rows]
-    # OptiGMM's iterates never increase the objective (section VI-C) and stay feasible
-    assert all(b <= a + 1e-9 * max(1.0, abs(a)) for a, b in zip(objective, objective[1:],
-                                                                  strict=False))
+    states = {(r["scenario"], r["macro step"]) for r in rows}
+    for state in states:
+        objective = [float(r["objective"]) for r in rows
+                     if (r["scenario"], r["macro step"]) == state]
+        # OptiGMM's iterates never increase the objective (section VI-C) and stay feasible
+        assert all(b <= a + 1e-9 * max(1.0, abs(a))
+                   for a, b in zip(objective, objective[1:], strict=False))
     assert all(float(r["max exact CVaR (m)"]) <= 0.0 for r in rows)   # epsilon = 0
 
 
