@@ -264,7 +264,12 @@ def filter_by_braking(states, inputs, model, *, radius: float, obstacles=None, p
     least blend of it toward :meth:`~crover_opt.micro.models.RobotModel.braking_input`,
     whose exact first move AND the braking continuation after it (``steps`` steps of the
     braking law in all) keep every hard row of :func:`filter_first_move` (polytopes
-    relaxed to "no closer", buffered Voronoi).
+    relaxed to "no closer", buffered Voronoi) and the speed bound: each step's horizontal
+    move at most ``v_max dt`` and the horizontal velocity state at most ``v_max``.  (A
+    blend of two inputs that each keep ``v_max`` need not: thrust and body rates act on
+    the velocity through the attitude, so the blend's tilt can overshoot both; measured on
+    uav_lab with the exact DMPC, 0.3005 m/s against v_max 0.3.)  The full brake never
+    speeds a robot up, so the last blend keeps the bound from a state that keeps it.
 
     Recursive: when this step's candidate passes, the next step's full brake repeats the
     continuation already checked (one step longer, at rest by then: the law stops the
@@ -278,19 +283,27 @@ def filter_by_braking(states, inputs, model, *, radius: float, obstacles=None, p
     blends = np.linspace(0.0, 1.0, 5) if blends is None else np.asarray(blends)
     x, u, (owner, normal, room), untouched = _candidates_setup(states, inputs, obstacles,
                                                                pairs, radius, pair_margin)
-    if untouched is not None:
-        return untouched
+    if untouched is not None and not np.isfinite(model.v_max):
+        return untouched                # no rows and no speed bound: nothing to keep
     r, nb = len(x), len(blends)
     brake = model.braking_input(x)
     lam = np.tile(blends, r)[:, None]
     trial_u = (1 - lam) * np.repeat(u, nb, axis=0) + lam * np.repeat(brake, nb, axis=0)
     cur = np.repeat(x, nb, axis=0)
+    start = cur[:, :2].copy()
+    vi = model.capabilities.velocity_index
     ok = np.ones((r, nb), dtype=bool)
     for k in range(steps):
+        before = cur[:, :2]
         cur = _moved(model, cur, trial_u if k == 0 else model.braking_input(cur))
-        move = (cur[:, :2] - np.repeat(x[:, :2], nb, axis=0)).reshape(r, nb, 2)
+        move = (cur[:, :2] - start).reshape(r, nb, 2)
         slack = room[:, None] - np.einsum("ki,kfi->kf", normal, move[owner])
         np.logical_and.at(ok, owner, slack >= -1e-12)
+        if np.isfinite(model.v_max):
+            fast = np.linalg.norm(cur[:, :2] - before, axis=1) > model.v_max * model.dt
+            if vi is not None:
+                fast |= np.linalg.norm(cur[:, vi:vi + 2], axis=1) > model.v_max
+            ok &= ~fast.reshape(r, nb)
     first = np.argmax(ok, axis=1)
     feasible = ok.any(axis=1)
     first[~feasible] = nb - 1

@@ -11,7 +11,11 @@ NLP's cost, so the DMPC switched it between 0 and thrust_max to move and to shri
 collision slacks, down to the z >= 0 bound; near the floor the speed read from positions
 reached 0.349 m/s (v_max 0.3).  Now the NLP keeps an altitude band, prices thrust changes
 in hover thrusts and bounds each step's mean velocity (docs/design-notes.md, "The exact
-DMPC's altitude")."""
+DMPC's altitude").
+
+Speed: a blend of the plan toward the braking law overshot v_max (0.3005 m/s) until the
+braking filter checked the speed of every candidate move and of its continuation
+(``micro.safety.filter_by_braking``)."""
 
 from __future__ import annotations
 
@@ -31,9 +35,6 @@ from .test_bounds import ROUNDING, _check_bounds
 ALTITUDE_SLACK = 0.01
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known defect since 26e1749's plans: one quadrotor at 0.3005 m/s (v_max 0.3), the "
-    "braking filter's blend of a planned move toward the braking law (uav_lab.toml)"))
 @pytest.mark.slow
 def test_uav_lab_exact_dmpc_keeps_bounds_and_altitude(tmp_path, monkeypatch):
     states, inputs = [], []

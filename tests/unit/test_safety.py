@@ -180,3 +180,31 @@ def test_quadrotor_braking_filter_never_crosses_a_wall(gap):
         assert x[0] <= wall_x + residual + 1e-9
     assert first_ok
     assert np.linalg.norm(x[3:5]) < 0.05       # it was brought (nearly) to rest
+
+
+@pytest.mark.parametrize("walls", [False, True])
+def test_quadrotor_braking_filter_keeps_v_max(walls):
+    """A quadrotor at v_max, its plan always 'pitch further along the velocity': with or
+    without a hard row in reach, every move the filter lets through keeps the horizontal
+    speed, read from the exact positions and from the velocity state, at most v_max
+    (before, a plan passed unfiltered where no row was near, and a blend could overshoot
+    the bound: 0.3005 m/s on uav_lab)."""
+    from crover_opt.micro.safety import filter_by_braking
+
+    quad = model_for_robot(load_robot("quadrotor"), dt=0.1)
+    x = quad.initial_state([0.0, 0.0])
+    x[3] = quad.v_max
+    push = quad.hover_input()
+    push[2] = quad.params["rate_max"]           # pitch on, toward +x: speeds up
+    wall = (np.array([0]), np.array([[0.0, 1.0]]), np.array([quad.radius + 0.05])) \
+        if walls else None                      # a wall beside the path (y <= r + 5 cm)
+    unfiltered = np.asarray(quad.step(x, push)).ravel()
+    assert np.linalg.norm(unfiltered[3:5]) > quad.v_max     # the plan alone breaks it
+    for _ in range(30):
+        out, _, _ = filter_by_braking(x[None], push[None], quad, radius=quad.radius,
+                                      obstacles=wall)
+        nxt = np.asarray(quad.step(x, out[0])).ravel()
+        assert np.linalg.norm(nxt[:2] - x[:2]) <= quad.v_max * quad.dt + 1e-12
+        assert np.linalg.norm(nxt[3:5]) <= quad.v_max + 1e-12
+        x = nxt
+    assert x[0] > 0.5 * quad.v_max * 30 * quad.dt        # it kept flying, not hovering
