@@ -167,16 +167,17 @@ def test_no_recovery_when_disabled_and_reversing_stays_safe():
         assert -0.3 + model.radius <= x[0, 0] <= 0.3 - model.radius + 1e-9
 
 
-def _quadrotor_answering(slack, answer):
-    """One quadrotor (exact DMPC), tilted 0.3 rad and moving at 0.2 m/s, whose DMPC answers
-    ``answer`` with ``slack``; no neighbours or walls, so the braking filter has no rows."""
+def _quadrotor_answering(slack, answer, speed=0.2, pitch=0.3):
+    """One quadrotor (exact DMPC), tilted ``pitch`` rad and moving at ``speed`` m/s along
+    +x, whose DMPC answers ``answer`` with ``slack``; no neighbours or walls, so the
+    braking filter has no rows but the speed bound."""
     from crover_opt.micro.controller import ControlConfig
     from crover_opt.micro.dmpc import DMPCSolution
 
     model = model_for_robot(load_robot("quadrotor"), dt=0.1)
     ctl = SwarmController(model, 1, [], config=ControlConfig(solver="exact"))
     x = model.initial_state([0.0, 0.0])
-    x[3], x[7] = 0.2, 0.3          # v_x, pitch: hover thrust accelerates it along +x
+    x[3], x[7] = speed, pitch      # v_x, pitch: hover thrust accelerates it along +x
     n = ctl.horizon
 
     def solve(state, reference, **rows):
@@ -192,9 +193,11 @@ def test_exact_dmpc_quadrotor_is_not_given_hover_thrust_after_a_violated_row():
     """uav_lab with the exact DMPC: replacing a violated-row answer by hover thrust held
     the tilt, took quadrotors to 0.8 m/s and into contact (min d_ij -0.121 m).  The
     least-violating answer goes to the braking filter instead (as for the fast DMPC), and
-    the next solve's rate term starts from the applied input."""
+    the next solve's rate term starts from the applied input.  (From rest at 0.1 rad, so
+    that the answer keeps v_max: the filter blends an answer that would not toward the
+    braking law, test_safety.)"""
     answer = np.array([0.2, 0.1, -1.0, 0.0])
-    model, ctl, x, u, report = _quadrotor_answering(0.5, answer)
+    model, ctl, x, u, report = _quadrotor_answering(0.5, answer, speed=0.0, pitch=0.1)
     np.testing.assert_array_equal(u, answer)
     assert report.failures == 1                          # still counted
     np.testing.assert_array_equal(ctl._exact[0]._u_prev, u)
