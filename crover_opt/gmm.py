@@ -156,15 +156,25 @@ class GaussianMixture:
         z = rng.standard_normal((n, self.dim))
         return self.means[labels] + np.einsum("nij,nj->ni", chol[labels], z)
 
-    def merged_small(self, min_weight: float) -> GaussianMixture:
-        """Fold every component lighter than ``min_weight`` into the nearest heavier one.
+    def merged_small(self, min_weight: float,
+                     max_components: int | None = None) -> GaussianMixture:
+        """Fold every component lighter than ``min_weight`` into the nearest heavier one,
+        and then, while more than ``max_components`` remain, the lightest ones too.
 
-        The weight moves to the component whose mean is closest, so the total and (to first
-        order) the spatial distribution are kept while the number of components shrinks.
-        The heaviest component always stays.
+        The weight moves to the kept component whose mean is closest, so the total and (to
+        first order) the spatial distribution are kept while the number of components
+        shrinks.  The heaviest component always stays.  Ties in weight keep the earlier
+        component.
         """
         keep = self.weights >= min_weight
         keep[np.argmax(self.weights)] = True
+        if max_components is not None:
+            if max_components < 1:
+                raise ValueError(f"max_components must be >= 1, got {max_components}")
+            if keep.sum() > max_components:
+                order = np.argsort(-self.weights, kind="stable")
+                keep[:] = False
+                keep[order[:max_components]] = True
         if np.all(keep):
             return self
         kept = np.nonzero(keep)[0]

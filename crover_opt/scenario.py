@@ -136,6 +136,10 @@ class PlannerConfig:
     # macro.estimation.outlier_threshold): a robot below it is an outlier.
     outlier_threshold: float = 1e-3
     min_component_weight: float = 0.02  # lighter planned components fold into neighbours
+    # At most this many components after EstGMM and per planned state (the lightest fold
+    # into the nearest kept), as line 2's EM has at most 8: (P)'s size, and t_p, stay
+    # bounded when a large crowd queues over many GCs (docs/design-notes.md, "EstGMM").
+    max_components: int = 8
     transport_radius: float | None = None  # metres; None: derived from v_max and the step
     macro_step: float | None = None        # seconds of simulated time per macro step
 
@@ -622,7 +626,7 @@ def _check_positions(positions: np.ndarray, radius: float, workspace: Workspace,
 
 _TOP_KEYS = {"name", "description", "workspace", "obstacles", "swarm", "planner", "controller"}
 _SWARM_KEYS = {"robots", "robot", "seed", "max_time", "initial", "target"}
-_PLANNER_INT_KEYS = {"horizon", "max_iterations"}
+_PLANNER_INT_KEYS = {"horizon", "max_iterations", "max_components"}
 
 
 def load_scenario(source: str | os.PathLike | Mapping[str, Any] | None = None, *,
@@ -981,6 +985,7 @@ def _validate_planner(p: PlannerConfig, reader: _Reader, flags: set[str]) -> Non
     check("density_bound", 0.0 < p.density_bound <= 1.0, "in (0, 1]")
     check("outlier_threshold", 0 <= p.outlier_threshold < 1, "in [0, 1)")
     check("min_component_weight", 0 <= p.min_component_weight < 1, "in [0, 1)")
+    check("max_components", p.max_components >= 1, ">= 1")
     check("packing_fraction", 0 <= p.packing_fraction <= 1, "in [0, 1]")
     check("risk_weight_power", p.risk_weight_power > 0, "> 0")
     if p.gc_clearance is not None:

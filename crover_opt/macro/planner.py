@@ -77,7 +77,8 @@ class MacroPlanner:
         return problem, result
 
     def estimate(self, positions, planned: GaussianMixture) -> EstGMMResult:
-        """EstGMM (Alg. 1) with outlier GCs lighter than ``min_component_weight`` folded in.
+        """EstGMM (Alg. 1) with outlier GCs lighter than ``min_component_weight`` folded in,
+        and at most ``max_components`` components (the lightest fold into the nearest).
 
         One stray robot of a thousand is a GC of weight 0.001; planning it as a component of
         its own would make t_p grow with N_r, against the paper's central claim.  Clusters
@@ -85,12 +86,14 @@ class MacroPlanner:
         """
         eta = outlier_threshold(planned, self.settings.outlier_threshold)
         est = est_gmm(self.gcs, positions, planned, eta, inlier_weights=self.inlier_weights)
-        merged = est.gmm.merged_small(self.settings.min_component_weight)
+        merged = est.gmm.merged_small(self.settings.min_component_weight,
+                                      self.settings.max_components)
         return EstGMMResult(merged, est.outliers, est.outlier_gcs)
 
     def next_state(self, result: MacroPlan) -> GaussianMixture:
         """The planned mixture of the next step with negligible components folded in."""
-        return result.next_gmm.merged_small(self.settings.min_component_weight)
+        return result.next_gmm.merged_small(self.settings.min_component_weight,
+                                            self.settings.max_components)
 
     def at_target(self, state: GaussianMixture) -> bool:
         """Whether every component's mean lies within the target's arrival region."""

@@ -216,3 +216,39 @@ def test_em_recovers_separated_components():
     np.testing.assert_allclose(fit.means[order], truth.means, atol=0.3)
     with pytest.raises(ValueError, match="at least 2"):
         fit_gmm([[0.0, 0.0]])
+
+
+@pytest.mark.parametrize("cap", [1, 3, 5, 12])
+def test_merged_small_caps_the_components_by_brute_force(cap):
+    """At most ``cap`` components: the heaviest ``cap`` kept as they are (means and
+    covariances), every other one's weight added to the kept one with the nearest mean
+    (brute force over the pairs), the total weight kept."""
+    rng = np.random.default_rng(cap)
+    n = 12
+    w = rng.random(n) + 0.1
+    w /= w.sum()
+    means = rng.uniform(-50, 50, (n, 2))
+    covs = np.array([np.eye(2) * (1 + i) for i in range(n)])
+    gmm = GaussianMixture(w, means, covs)
+    out = gmm.merged_small(0.0, max_components=cap)
+    kept = sorted(np.argsort(-w)[:cap])
+    assert out.n_components == min(cap, n)
+    np.testing.assert_array_equal(out.means, means[kept])
+    np.testing.assert_array_equal(out.covariances, covs[kept])
+    expected = w[kept].copy()
+    for j in set(range(n)) - set(kept):
+        d = [np.sum((means[k] - means[j]) ** 2) for k in kept]
+        expected[int(np.argmin(d))] += w[j]
+    np.testing.assert_allclose(out.weights, expected / expected.sum(), rtol=1e-12)
+    assert abs(out.weights.sum() - 1) < 1e-12
+
+
+def test_merged_small_applies_the_weight_floor_before_the_cap():
+    w = np.array([0.5, 0.3, 0.15, 0.05])
+    gmm = GaussianMixture(w, np.array([[0, 0], [10, 0], [20, 0], [21, 0]], float),
+                          np.array([np.eye(2)] * 4))
+    assert gmm.merged_small(0.1, max_components=8).n_components == 3       # the floor
+    two = gmm.merged_small(0.1, max_components=2)                            # then the cap
+    np.testing.assert_allclose(two.weights, [0.5, 0.5])
+    with pytest.raises(ValueError, match="max_components"):
+        gmm.merged_small(0.0, max_components=0)
