@@ -227,7 +227,7 @@ class SwarmController:
         else:
             u = np.empty((len(x), self.model.n_u))
             failed = np.zeros(len(x), dtype=bool)
-            si, step = caps.speed_input_index, self.model.speed_step
+            si = caps.speed_input_index
             for i, ctl in enumerate(self._exact):
                 if active is not None and not active[i]:
                     u[i] = self.model.hover_input()
@@ -241,11 +241,11 @@ class SwarmController:
                 if not np.isfinite(sol.slack) or (sol.slack > 1e-3 and self.cfg.hard_safety):
                     u[i] = self._brake(i, x[i], sol)
                     failed[i] = True
-                if si is not None and np.isfinite(step):
+                if si is not None:
                     # a_max on the move applied now, from the speed applied last step, as
                     # the fast DMPC does: the DMPC's own row starts from its last answer
                     # (not the filtered or reversing speed) and holds to Ipopt's tolerance
-                    u[i, si] = np.clip(u[i, si], self._speed[i] - step, self._speed[i] + step)
+                    u[i, si] = self.model.within_speed_step(u[i, si], self._speed[i])
         t4 = time.perf_counter()
         if not self.cfg.hard_safety:
             pass
@@ -391,8 +391,8 @@ class SwarmController:
             err = (err + np.pi) % (2 * np.pi) - np.pi
             target = -np.sign(err) * m.params["steering_max"]
             rate_max = m.params["steering_rate_max"]
-            prev, step = self._speed[backing], m.speed_step    # a_max kept while reversing
-            u[backing, 0] = np.clip(-0.6 * m.v_max, prev - step, prev + step)
+            # a_max kept while reversing
+            u[backing, 0] = m.within_speed_step(-0.6 * m.v_max, self._speed[backing])
             u[backing, 1] = np.clip((target - x[backing, 3]) / dt, -rate_max, rate_max)
             self._reverse[backing] -= dt
         return int(start.sum())

@@ -302,8 +302,7 @@ class FastDMPC:
                                      (room - delta) / model.dt)
         if np.isfinite(model.speed_step):   # a_max on the move applied now, exactly
             si = model.capabilities.speed_input_index
-            u_new[:, 0, si] = np.clip(u_new[:, 0, si], self.u_prev[:, si] - model.speed_step,
-                                      self.u_prev[:, si] + model.speed_step)
+            u_new[:, 0, si] = model.within_speed_step(u_new[:, 0, si], self.u_prev[:, si])
         now = u_new[:, 0].copy()
         # Next nominal: this plan shifted one step.
         self.u_nominal = np.concatenate([u_new[:, 1:], u_new[:, -1:]], axis=1)

@@ -171,6 +171,14 @@ class RobotModel:
             return np.inf
         return float(a_max) * self.dt
 
+    def within_speed_step(self, speed, previous):
+        """``speed`` clipped to ``previous +- speed_step`` (a_max on the move applied now,
+        from the speed applied last step); unchanged without an ``a_max``."""
+        step = self.speed_step
+        if not np.isfinite(step):
+            return speed
+        return np.clip(speed, np.asarray(previous) - step, np.asarray(previous) + step)
+
     def braking_input(self, states) -> np.ndarray:
         """A state feedback that brings a robot with a velocity state to rest where it is
         (``(R, n_x) -> (R, n_u)``): the quadrotor tilts against its horizontal velocity
