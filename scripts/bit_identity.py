@@ -23,7 +23,8 @@ import numpy as np
 CASES = (("scenario1", 250, "crover", 3), ("ddr_lab", None, "crover", 3),
          ("scenario1", 50, "fc", 3), ("scenario1", 25, "tube", 3),
          ("scenario1", 50, "cc-adoc", 2),
-         ("scenario2", 50, "kappa0", 2))
+         ("scenario2", 50, "kappa0", 2),
+         ("agv_lab", None, "crover", 2))   # Ackermann, the lab's exact DMPC
 # Wall-clock entries of the planning records (they differ from run to run).
 TIMING_KEYS = ("time_s",)
 
