@@ -50,7 +50,7 @@ def test_run_and_write(tmp_path):
     assert result.positions.shape[1:] == (4, 2)
     files = crover_opt.write_run(result, tmp_path / "run", picture=False)
     metrics = json.loads(files["metrics.json"].read_text())
-    assert metrics["macro_steps"] == 1 and metrics["controller"] == "fast"   # auto: the lab's own
+    assert metrics["macro_steps"] == 1 and metrics["controller"] == "exact"  # auto: the lab's own
 
 
 @pytest.mark.parametrize("kwargs,match", [
