@@ -137,9 +137,11 @@ class PlannerConfig:
     outlier_threshold: float = 1e-3
     min_component_weight: float = 0.02  # lighter planned components fold into neighbours
     # At most this many components after EstGMM and per planned state (the lightest fold
-    # into the nearest kept), as line 2's EM has at most 8: (P)'s size, and t_p, stay
-    # bounded when a large crowd queues over many GCs (docs/design-notes.md, "EstGMM").
-    max_components: int = 8
+    # into the nearest kept); None: no cap.  Off by default: with 8 (line 2's EM bound)
+    # ddr_lab's exact run broke a_max once through the first-move filter's safety-first
+    # speed jump, and the cap's gain at 10,000 robots is not measured against no cap
+    # (docs/design-notes.md, "At most max_components components").
+    max_components: int | None = None
     transport_radius: float | None = None  # metres; None: derived from v_max and the step
     macro_step: float | None = None        # seconds of simulated time per macro step
 
@@ -985,7 +987,8 @@ def _validate_planner(p: PlannerConfig, reader: _Reader, flags: set[str]) -> Non
     check("density_bound", 0.0 < p.density_bound <= 1.0, "in (0, 1]")
     check("outlier_threshold", 0 <= p.outlier_threshold < 1, "in [0, 1)")
     check("min_component_weight", 0 <= p.min_component_weight < 1, "in [0, 1)")
-    check("max_components", p.max_components >= 1, ">= 1")
+    if p.max_components is not None:
+        check("max_components", p.max_components >= 1, ">= 1")
     check("packing_fraction", 0 <= p.packing_fraction <= 1, "in [0, 1]")
     check("risk_weight_power", p.risk_weight_power > 0, "> 0")
     if p.gc_clearance is not None:
