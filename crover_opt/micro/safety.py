@@ -268,8 +268,7 @@ def filter_by_braking(states, inputs, model, *, radius: float, obstacles=None, p
     move at most ``v_max dt`` and the horizontal velocity state at most ``v_max``.  (A
     blend of two inputs that each keep ``v_max`` need not: thrust and body rates act on
     the velocity through the attitude, so the blend's tilt can overshoot both; measured on
-    uav_lab with the exact DMPC, 0.3005 m/s against v_max 0.3.)  The full brake never
-    speeds a robot up, so the last blend keeps the bound from a state that keeps it.
+    uav_lab with the exact DMPC, 0.3005 m/s against v_max 0.3.)
 
     Recursive: when this step's candidate passes, the next step's full brake repeats the
     continuation already checked (one step longer, at rest by then: the law stops the
