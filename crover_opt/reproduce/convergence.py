@@ -29,12 +29,14 @@ def compute_convergence(robots: int, n_states: int, starts: int,
     from ..provenance import source_commit, source_dirty
     from ..scenario import load_scenario
 
-    states, epsilon = [], {}
+    loaded = {name: load_scenario(name, robots=robots) for name in scenarios}
+    epsilon = {name: float(sc.planner.epsilon) for name, sc in loaded.items()}
+    if len(set(epsilon.values())) > 1:    # before any solve: the figure draws one epsilon
+        raise ValueError(f"the scenarios' epsilons differ ({epsilon}); the figure draws one")
+    states = []
     bar = tqdm(total=len(scenarios) * n_states, desc="convergence", unit="state",
                disable=not progress)
-    for name in scenarios:
-        sc = load_scenario(name, robots=robots)
-        epsilon[name] = float(sc.planner.epsilon)
+    for name, sc in loaded.items():
         steps = macro_rollout(sc)
         for index in pick_states(steps, n_states):
             step = steps[index]
@@ -46,8 +48,6 @@ def compute_convergence(robots: int, n_states: int, starts: int,
                                                 for v in step.result.max_cvar_history]})
             bar.update()
     bar.close()
-    if len(set(epsilon.values())) > 1:
-        raise ValueError(f"the scenarios' epsilons differ ({epsilon}); the figure draws one")
     return {"scenarios": list(scenarios), "robots": robots, "n_states": n_states,
             "starts": starts, "epsilon": next(iter(epsilon.values()), 0.0),
             "git_commit": source_commit(), "git_dirty": source_dirty(), "states": states}
