@@ -230,7 +230,11 @@ class _Checker:
 
     # -- Fig. 7 ----------------------------------------------------------------------------
     def alpha(self) -> list[Claim]:
-        lo_cell, hi_cell = (self.results.cell(self.grid.alpha_cell(a)) for a in ALPHAS)
+        """Fig. 7's claims at each of its swarm sizes (the paper's first)."""
+        return [c for n in self.grid.profile.alpha_sizes for c in self._alpha_at(n)]
+
+    def _alpha_at(self, n: int) -> list[Claim]:
+        lo_cell, hi_cell = (self.results.cell(self.grid.alpha_cell(a, n)) for a in ALPHAS)
         used = [r.run_id for r in lo_cell + hi_cell]
         pairs = [(a, b) for a in lo_cell for b in hi_cell if a.spec.seed == b.spec.seed]
         clear = [(median_clearance(a), median_clearance(b)) for a, b in pairs]
@@ -253,10 +257,10 @@ class _Checker:
             ev.append(f"alpha {a}: median {q2:.3f} m (quartiles {q1:.3f}-{q3:.3f}) over "
                       f"{len(cell)} runs, per-run medians {per.text(3)} m")
         claims = [Claim("VII-C.1", "Fig. 7: at alpha 0.05 each robot's minimum obstacle "
-                        "clearance shifts outward against alpha 0.3 (scenario2)", v1,
+                        f"clearance shifts outward against alpha 0.3 (scenario2, {n} robots)", v1,
                         "; ".join(ev) + f"; larger in {sum(a > b for a, b in clear)} of "
                         f"{len(clear)} seeds", used)]
-        claims.append(self._alpha_plans(pairs, used))
+        claims.append(self._alpha_plans(pairs, used, n))
         d_pairs = [(a.value("D_mean_m"), b.value("D_mean_m")) for a, b in pairs]
         d_pairs = [(a, b) for a, b in d_pairs if math.isfinite(a) and math.isfinite(b)]
         if not d_pairs:
@@ -269,12 +273,13 @@ class _Checker:
         d_lo, d_hi = stat(r.value("D_mean_m") for r in lo_cell), stat(
             r.value("D_mean_m") for r in hi_cell)
         claims.append(Claim("VII-C.1", "Fig. 7: D grows at the smaller alpha (0.05 vs 0.3, "
-                            "scenario2)", v2, f"D {d_lo.text()} m vs {d_hi.text()} m; longer "
+                            f"scenario2, {n} robots)", v2,
+                            f"D {d_lo.text()} m vs {d_hi.text()} m; longer "
                             f"in {sum(a > b for a, b in d_pairs)} of {len(d_pairs)} seeds",
                             used))
         return claims
 
-    def _alpha_plans(self, pairs: list, used: list) -> Claim:
+    def _alpha_plans(self, pairs: list, used: list, n: int) -> Claim:
         """Fig. 7's mechanism one level up: the macroscopic plans at the smaller alpha keep
         less mass near obstacles (the CVaR rows (9i) act on the plans, not on each robot)."""
         mass = {}
@@ -296,7 +301,7 @@ class _Checker:
             for a, b in pairs if math.isfinite(mass[a.run_id][0])) or "no plans"
         return Claim("VII-C.1", f"Fig. 7, the plans: at alpha 0.05 the planned mixtures keep "
                      f"less mass within {NEAR_OBSTACLE_M:g} m of obstacles than at 0.3 (ours: "
-                     "where (9i) acts)", verdict, evidence, used)
+                     f"where (9i) acts; scenario2, {n} robots)", verdict, evidence, used)
 
     def _obstacles(self, record: RunRecord):
         name = record.spec.scenario

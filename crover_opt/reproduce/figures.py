@@ -62,26 +62,28 @@ def _clearances(cell: list[RunRecord]) -> np.ndarray | None:
 
 def fig7(out: Path, grid: Grid, results: Results) -> Path:
     """Histogram of each robot's minimum obstacle clearance, alpha 0.05 and 0.3, pooled over
-    the seeds."""
+    the seeds: one panel per swarm size of Fig. 7 (the paper's first)."""
     from ..viz import new_figure
 
-    data = {a: _clearances(results.cell(grid.alpha_cell(a))) for a in ALPHAS}
-    fig = new_figure((6.5, 4))
-    ax = fig.add_subplot()
-    finite = [c for c in data.values() if c is not None]
-    if finite:
-        top = max(float(np.max(c)) for c in finite)
-        bins = np.linspace(0.0, max(top, 1e-3), 25)
-        for a, c in data.items():
-            if c is not None:
-                ax.hist(c, bins=bins, alpha=0.5, label=f"alpha = {a} (median "
-                        f"{np.median(c):.2f} m, {len(c)} robot-runs)")
-        ax.legend(fontsize=8)
-    else:
-        ax.text(0.5, 0.5, "no runs", ha="center", transform=ax.transAxes)
-    ax.set_xlabel("each robot's minimum distance to obstacles over its trajectory (m)")
-    ax.set_ylabel("robots (all seeds)")
-    ax.set_title(f"scenario2, {grid.profile.alpha_robots} robots", fontsize=9)
+    sizes = grid.profile.alpha_sizes
+    fig = new_figure((6.5 * len(sizes), 4))
+    for i, n in enumerate(sizes):
+        ax = fig.add_subplot(1, len(sizes), i + 1)
+        data = {a: _clearances(results.cell(grid.alpha_cell(a, n))) for a in ALPHAS}
+        finite = [c for c in data.values() if c is not None]
+        if finite:
+            top = max(float(np.max(c)) for c in finite)
+            bins = np.linspace(0.0, max(top, 1e-3), 25)
+            for a, c in data.items():
+                if c is not None:
+                    ax.hist(c, bins=bins, alpha=0.5, label=f"alpha = {a} (median "
+                            f"{np.median(c):.2f} m, {len(c)} robot-runs)")
+            ax.legend(fontsize=8)
+        else:
+            ax.text(0.5, 0.5, "no runs", ha="center", transform=ax.transAxes)
+        ax.set_xlabel("each robot's minimum distance to obstacles over its trajectory (m)")
+        ax.set_ylabel("robots (all seeds)")
+        ax.set_title(f"scenario2, {n} robots", fontsize=9)
     fig.tight_layout()
     return save_figure(fig, out / "fig7_alpha.png", dpi=100)
 

@@ -6,7 +6,7 @@ run id without ``-s``), the others are 1, 2, ...  Parts of the grid (``--only``)
 
 ``table2``       scenario1, every size and method (Table II)
 ``table3``       scenario2, every size and method (Table III)
-``fig7``         scenario2 at ``alpha_robots``, alpha = 0.05 and 0.3 (Fig. 7)
+``fig7``         scenario2 at each of ``alpha_robots``, alpha = 0.05 and 0.3 (Fig. 7)
 ``table4``       narrow_passages at ``kappa_robots``: ``kappa0`` and ``crover`` at kappa 5, 10
 ``table5``       the three lab scenarios with the exact DMPC (Table V)
 ``convergence``  OptiGMM against Ipopt on scenario1, scenario2, narrow_passages (no runs)
@@ -42,7 +42,8 @@ class Profile:
     name: str
     sizes: tuple[int, ...]                               # Tables II and III
     seeds: dict = field(default_factory=dict)            # method -> runs per cell
-    alpha_robots: int = 1000                             # Fig. 7
+    # Fig. 7: one size or several, the paper's (1000) first; issue 12 also asks for 250
+    alpha_robots: int | tuple[int, ...] = 1000
     alpha_seeds: int = 3
     kappa_robots: int = 250                              # Table IV, Fig. 8
     kappa_seeds: int = 3
@@ -68,6 +69,12 @@ class Profile:
         return tuple(s[len(s) // 2:])
 
     @property
+    def alpha_sizes(self) -> tuple[int, ...]:
+        """Fig. 7's swarm sizes, the paper's first (``alpha_robots`` as a tuple)."""
+        a = self.alpha_robots
+        return tuple(int(n) for n in a) if isinstance(a, (tuple, list)) else (int(a),)
+
+    @property
     def fig6_size(self) -> int:
         small = [n for n in self.sizes if n <= self.figure_size]
         return max(small) if small else min(self.sizes)
@@ -81,7 +88,7 @@ QUICK = Profile("quick", sizes=(6, 10),
                 crosscheck_starts=2, crosscheck_scenarios=("scenario1",))
 FULL = Profile("full", sizes=(25, 50, 250, 500, 1000),
                seeds={"crover": 3, "fc": 5, "tube": 5, "pc": 1, "cc-adoc": 1},
-               alpha_robots=1000, alpha_seeds=3, kappa_robots=250, kappa_seeds=3,
+               alpha_robots=(1000, 250), alpha_seeds=3, kappa_robots=250, kappa_seeds=3,
                lab_seeds=3, max_wall_time=3600.0)
 
 
@@ -124,9 +131,12 @@ class Grid:
         return [self.spec(scenario, method, n, seed=s)
                 for s in seeds(self.profile.seeds_of(method))]
 
-    def alpha_cell(self, alpha: float) -> list[RunSpec]:
-        return [self.spec("scenario2", "crover", self.profile.alpha_robots, alpha=alpha,
-                          seed=s) for s in seeds(self.profile.alpha_seeds)]
+    def alpha_cell(self, alpha: float, robots: int | None = None) -> list[RunSpec]:
+        """Fig. 7's runs at ``alpha`` with ``robots`` (default: the first of
+        :attr:`Profile.alpha_sizes`, the paper's)."""
+        n = self.profile.alpha_sizes[0] if robots is None else int(robots)
+        return [self.spec("scenario2", "crover", n, alpha=alpha, seed=s)
+                for s in seeds(self.profile.alpha_seeds)]
 
     def kappa_cell(self, kappa: float) -> list[RunSpec]:
         n = self.profile.kappa_robots
@@ -150,7 +160,8 @@ class Grid:
             return [r for n in self.profile.sizes for m in TABLE_METHODS
                     for r in self.comparison_cell(sc, m, n)]
         if name == "fig7":
-            return [r for a in ALPHAS for r in self.alpha_cell(a)]
+            return [r for n in self.profile.alpha_sizes for a in ALPHAS
+                    for r in self.alpha_cell(a, n)]
         if name == "table4":
             return [r for k in KAPPAS for r in self.kappa_cell(k)]
         if name == "table5":

@@ -131,33 +131,37 @@ def _quartiles(cell: list[RunRecord]) -> tuple[float, float, float]:
 
 
 def alpha_table(out: Path, grid: Grid, results: Results) -> list[Path]:
-    """Fig. 7's numbers: per-robot minimum obstacle clearance and D at each alpha."""
+    """Fig. 7's numbers: per-robot minimum obstacle clearance and D at each alpha, for each
+    of Fig. 7's swarm sizes."""
     rows, md = [], []
-    for a in ALPHAS:
-        specs = grid.alpha_cell(a)
-        cell = results.cell(specs)
-        q1, q2, q3 = _quartiles(cell)
-        per = _s(median_clearance(r) for r in cell)
-        d = _s(r.value("D_mean_m") for r in cell)
-        ref = paper.FIG7_D.get(a)
-        rows.append([a, len(specs), len(cell), len(_ok(cell)), q1, q2, q3, per.mean, per.sd,
-                     _s(r.value("min_dio_m") for r in cell).lo, d.mean, d.sd, ref])
-        md.append([a, _count(cell, specs, results),
-                   f"{q2:.3f}" if math.isfinite(q2) else "NaN",
-                   f"{q1:.3f}-{q3:.3f}" if math.isfinite(q1) else "NaN", per.text(3),
-                   d.text(), _paper(ref)])
-    n = grid.profile.alpha_robots
+    sizes = grid.profile.alpha_sizes
+    for n in sizes:
+        for a in ALPHAS:
+            specs = grid.alpha_cell(a, n)
+            cell = results.cell(specs)
+            q1, q2, q3 = _quartiles(cell)
+            per = _s(median_clearance(r) for r in cell)
+            d = _s(r.value("D_mean_m") for r in cell)
+            ref = paper.FIG7_D.get(a) if n == paper.FIG7_ROBOTS else None
+            rows.append([n, a, len(specs), len(cell), len(_ok(cell)), q1, q2, q3, per.mean,
+                         per.sd, _s(r.value("min_dio_m") for r in cell).lo, d.mean, d.sd,
+                         ref])
+            md.append([n, a, _count(cell, specs, results),
+                       f"{q2:.3f}" if math.isfinite(q2) else "NaN",
+                       f"{q1:.3f}-{q3:.3f}" if math.isfinite(q1) else "NaN", per.text(3),
+                       d.text(), _paper(ref)])
     return write_table(
-        out, "fig7_alpha", f"Fig. 7 data: scenario2, {n} robots (the paper's: "
-        f"{paper.FIG7_ROBOTS})",
-        ["alpha", "planned runs", "finished runs", "successful runs",
+        out, "fig7_alpha", f"Fig. 7 data: scenario2, {' and '.join(map(str, sizes))} robots "
+        f"(the paper's: {paper.FIG7_ROBOTS})",
+        ["robots", "alpha", "planned runs", "finished runs", "successful runs",
          "per-robot min d_io q1 (m)", "median (m)", "q3 (m)", "per-run median mean (m)",
          "per-run median sd (m)", "min d_io (m)", "D (m)", "D sd", "paper D (m)"], rows,
         "Per-robot min d_io: each robot's minimum distance to obstacles over its whole "
         "trajectory, pooled over the runs (quartiles) and as each run's median (mean ± sd "
-        "over seeds). D over every finished run. 'paper:' the paper's text after Fig. 7.",
-        ["alpha", "ok / runs / planned", "median per-robot min d_io (m)", "quartiles (m)",
-         "per-run median (m)", "D (m)", "paper: D (m)"], md)
+        "over seeds). D over every finished run. 'paper:' the paper's text after Fig. 7 "
+        f"(its {paper.FIG7_ROBOTS} robots only).",
+        ["robots", "alpha", "ok / runs / planned", "median per-robot min d_io (m)",
+         "quartiles (m)", "per-run median (m)", "D (m)", "paper: D (m)"], md)
 
 
 def kappa_table(out: Path, grid: Grid, results: Results) -> list[Path]:

@@ -6,6 +6,7 @@ paper's numbers as parsed from crover_opt/reproduce/paper.py against the paper's
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -193,6 +194,29 @@ def test_alpha_claims_follow_the_clearances_and_D():
     for spec in lo:
         res.records[spec.run_id].summary = None
     assert _find(_verdicts(res), "shifts outward") == NO_DATA
+
+
+def test_alpha_claims_at_two_swarm_sizes_follow_each_size():
+    """Fig. 7 at the paper's size and a second one: a claim per size, from that size's runs
+    only; the 20-robot alpha 0.05 cell is Table II/III's C-ROVER cell at 20 robots."""
+    profile = dataclasses.replace(PROFILE, alpha_robots=(40, 20))
+    grid = Grid(profile)
+    assert profile.alpha_sizes == (40, 20)
+    assert [s.robots for s in grid.alpha_cell(0.3)] == [40, 40]
+    assert grid.alpha_cell(0.05, 20)[0] == grid.comparison_cell("scenario2", "crover", 20)[0]
+    assert len(grid.part("fig7")) == 2 * len(ALPHAS) * 2
+    res = _baseline()
+    for a in ALPHAS:                     # at 20 robots the smaller alpha keeps robots closer
+        for spec in grid.alpha_cell(a, 20):
+            lo = a == ALPHAS[0]
+            res.records[spec.run_id] = _record(
+                spec, D_mean_m=179.0 if lo else 181.0,
+                summary=_summary(np.linspace(1.0, 2.0, 11) + (0.0 if lo else 0.3)))
+    verdicts = {c.claim: c.verdict for c in check_claims(grid, res)}
+    assert _find(verdicts, "shifts outward against alpha 0.3 (scenario2, 40 robots)") == HOLDS
+    assert _find(verdicts, "shifts outward against alpha 0.3 (scenario2, 20 robots)") == FAILS
+    assert _find(verdicts, "D grows at the smaller alpha (0.05 vs 0.3, scenario2, 40") == HOLDS
+    assert _find(verdicts, "D grows at the smaller alpha (0.05 vs 0.3, scenario2, 20") == FAILS
 
 
 def test_kappa_claims():
