@@ -67,6 +67,12 @@ DETOUR_FOR = 2.0
 # A robot moving slower than this share of v_max "stands still" (the Ackermann recovery's
 # threshold, 0.2, too).
 STILL_SPEED = 0.2
+# Turning on the spot (ControlConfig.turn_on_the_spot): a lone robot at rest turns when
+# the direction to its reference is more than AXIS_OFF (rad) off its heading axis, and
+# stops turning within AXIS_ALIGNED of it.  0.1 rad: at that angle the move along the
+# axis still takes it 99.5 % of the way toward the reference (cos 0.1).
+AXIS_OFF = 0.1
+AXIS_ALIGNED = 0.02
 
 
 def noise_margins(sigma: float, probability: float = NOISE_ROW_PROBABILITY
@@ -121,6 +127,19 @@ class ControlConfig:
     detour_angle: float | None = DETOUR_ANGLE
     blocked_after: float = BLOCKED_AFTER
     detour_for: float = DETOUR_FOR
+    # A robot at rest whose reference lies off its heading axis is a fixed point of the
+    # DMPC: at zero speed the predicted positions do not depend on the turn rate (x' = v
+    # cos(theta), y' = v sin(theta)), so the linearised QP's best answer is to stay, and
+    # its next nominal is again the rest.  Measured (scenario2, 250 robots, alpha 0.3,
+    # seed 1): one robot stood 0.01 m from a wall, facing along it, from 178 s to the
+    # 600 s bound while its path led away from the wall (backing along its axis would have
+    # brought it closer).  With ``turn_on_the_spot`` a robot that can (differential
+    # drive) and has stood still for ``blocked_after`` seconds with no neighbour in
+    # contact range (the keep-right rule's case) and its horizon's last reference more
+    # than AXIS_OFF off its heading axis turns on the spot toward it (forward or backward,
+    # the smaller turn) until it is within AXIS_ALIGNED, for at most ``detour_for``
+    # seconds.  Its position does not change, so every hard row is kept.
+    turn_on_the_spot: bool = True
 
 
 @dataclass
@@ -133,6 +152,7 @@ class StepReport:
     recoveries: int = 0        # Ackermann cars that started a reversing manoeuvre
     hessian_fallbacks: int = 0  # exact DMPC: Gauss-Newton solves re-solved exactly
     accel_breaks: int = 0      # speeds changed by more than a_max dt (safety came first)
+    turns: int = 0             # lone robots at rest that started turning on the spot
     times: dict = field(default_factory=lambda: dict.fromkeys(
         ("neighbours", "orca", "polytopes", "dmpc", "filter"), 0.0))
 
@@ -174,6 +194,8 @@ class SwarmController:
         self._still = np.zeros(n_robots)         # seconds each car has barely moved
         self._blocked = np.zeros(n_robots)       # seconds each robot has stood blocked
         self._detour = np.zeros(n_robots)        # seconds of keeping right left
+        self._alone_still = np.zeros(n_robots)   # seconds each robot has stood still alone
+        self._turn = np.zeros(n_robots)          # seconds of turning on the spot left
         self._reverse = np.zeros(n_robots)       # seconds of reversing left
         self._last_p: np.ndarray | None = None
         self._speed = np.zeros(n_robots)         # the forward speeds applied last step
@@ -246,6 +268,9 @@ class SwarmController:
                     # the fast DMPC does: the DMPC's own row starts from its last answer
                     # (not the filtered or reversing speed) and holds to Ipopt's tolerance
                     u[i, si] = self.model.within_speed_step(u[i, si], self._speed[i])
+        if self.cfg.turn_on_the_spot and caps.turns_on_the_spot and self.cfg.hard_safety:
+            report.turns = self._turn_on_the_spot(x, u, velocities, references, close,
+                                                  active)
         t4 = time.perf_counter()
         if not self.cfg.hard_safety:
             pass
@@ -360,6 +385,45 @@ class SwarmController:
         refs[turning] = p[turning, None] + rel @ rot.T
         return refs
 
+    def _turn_on_the_spot(self, x, u, velocities, references, close, active) -> int:
+        """Lone robots at rest turn toward their reference (``ControlConfig.
+        turn_on_the_spot``), in place on ``u``: zero forward speed (reached within
+        ``a_max``) and the turn rate that brings the heading axis onto the direction of
+        the horizon's last reference.  Returns the number of robots that start turning.
+        """
+        cfg, m, dt = self.cfg, self.model, self.model.dt
+        p = x[:, :2]
+        to_ref = references[:, -1] - p
+        axis_error = _axis_error(np.arctan2(to_ref[:, 1], to_ref[:, 0]), m.heading(x))
+        speed = np.linalg.norm(np.asarray(velocities, dtype=float), axis=1)
+        wants = np.linalg.norm(to_ref, axis=1) > m.radius
+        if active is not None:
+            wants &= np.asarray(active, dtype=bool)
+        alone = np.ones(len(p), dtype=bool)
+        alone[close[0]] = False
+        still = (speed < STILL_SPEED * m.v_max) & wants & alone & (self._turn <= 0) \
+            & (np.abs(axis_error) > AXIS_OFF)
+        self._alone_still = np.where(still, self._alone_still + dt, 0.0)
+        start = self._alone_still >= cfg.blocked_after
+        self._turn[start] = cfg.detour_for
+        self._alone_still[start] = 0.0
+        self._turn[(self._turn > 0) & ((np.abs(axis_error) <= AXIS_ALIGNED) | ~wants)] = 0.0
+        turning = self._turn > 0
+        if np.any(turning):
+            si = m.capabilities.speed_input_index
+            omega_max = m.input_upper[1]
+            u[turning, si] = m.within_speed_step(np.zeros(int(turning.sum())),
+                                                 self._speed[turning])
+            u[turning, 1] = np.clip(axis_error[turning] / dt, -omega_max, omega_max)
+            self._turn[turning] -= dt
+            # the next solve's rate terms start from the turn applied, not the QP's rest
+            if self.solver == "fast":
+                self._fast.u_prev[turning] = u[turning]
+            else:
+                for i in np.nonzero(turning)[0]:
+                    self._exact[i].applied(u[i])
+        return int(start.sum())
+
     def _recover(self, x, u, references, active) -> int:
         """Ackermann cars stuck in front of a wall or a corner back up (in place, on ``u``).
 
@@ -396,6 +460,12 @@ class SwarmController:
             u[backing, 1] = np.clip((target - x[backing, 3]) / dt, -rate_max, rate_max)
             self._reverse[backing] -= dt
         return int(start.sum())
+
+
+def _axis_error(direction, heading):
+    """The signed turn (rad, in ``[-pi/2, pi/2)``) that brings the heading axis (forward
+    or backward, whichever is nearer) onto ``direction``."""
+    return (np.asarray(direction) - np.asarray(heading) + np.pi / 2) % np.pi - np.pi / 2
 
 
 def _with_voronoi_rows(walls, p, pairs, radius, margin=0.0):

@@ -72,6 +72,9 @@ class Capabilities:
         input (bounded by the input box)
     speed_input_index : index of the forward speed among the inputs, whose change per
         step the robot file's ``a_max`` bounds (``|v_k - v_{k-1}| <= a_max dt``), or None
+    turns_on_the_spot : the heading changes at zero speed (``theta' = omega``): a robot at
+        rest can turn toward its reference without moving (``ControlConfig.
+        turn_on_the_spot``)
     """
 
     heading_index: int = 2
@@ -83,6 +86,7 @@ class Capabilities:
     gauss_newton_hessian: bool = False
     velocity_index: int | None = None
     speed_input_index: int | None = None
+    turns_on_the_spot: bool = False
 
     @property
     def voronoi_rows_in_qp(self) -> bool:
@@ -258,7 +262,7 @@ def differential_drive(*, radius: float, v_max: float, omega_max: float, dt: flo
         dynamics=f, step=step, step_jacobians=jac, dt=dt, radius=radius, v_max=v_max,
         params={"omega_max": omega_max, "substeps": substeps, **params},
         capabilities=Capabilities(first_move_filter="exact", closed_form_rollout=True,
-                                  speed_input_index=0))
+                                  speed_input_index=0, turns_on_the_spot=True))
 
 
 def unicycle_rollout(states, inputs, dt: float, substeps: int, block_of_step, n_blocks: int):

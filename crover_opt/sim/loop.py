@@ -113,6 +113,7 @@ class Tally:
     inaccurate: int = 0                # fast DMPC answers beyond tolerance (then filtered)
     filtered: int = 0                  # robot-steps whose move the safety filter changed
     recoveries: int = 0                # reversing manoeuvres of stuck Ackermann cars
+    turns: int = 0                     # lone robots at rest that turned on the spot
     macro_steps: int = 0
     control_steps: int = 0
     plans: list = field(default_factory=list)      # plan.json's entry of every macro step
@@ -146,6 +147,7 @@ class Tally:
         self.inaccurate += report.inaccurate
         self.filtered += report.filtered
         self.recoveries += report.recoveries
+        self.turns += report.turns
 
 
 @dataclass

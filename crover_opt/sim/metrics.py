@@ -199,6 +199,7 @@ def run_metrics(run, origin: dict | None = None) -> dict:
         "qp_inaccurate": int(tally.inaccurate),
         "filtered_moves": int(tally.filtered),
         "recoveries": int(tally.recoveries),
+        "turns_on_the_spot": int(tally.turns),
         "stuck_robots": int(run.stuck.sum()),
         "estgmm_outliers_max": int(max(tally.outliers, default=0)),
         "estgmm_outliers_last": int(tally.outliers[-1]) if tally.outliers else 0,

@@ -239,3 +239,69 @@ def test_exact_dmpc_car_slows_within_a_max_after_a_failed_solve():
         assert report.failures == 1 and report.accel_breaks == 0
         x = np.asarray(model.step(x[0], u[0])).T
     np.testing.assert_allclose(speeds, [0.05, 0.0, 0.0], atol=1e-12)
+
+
+def _robot_along_wall(turn_on_the_spot: bool, solver: str = "auto"):
+    """scenario2's stuck robot (seed 1, alpha 0.3, 250 robots), alone: 0.01 m above a wall,
+    facing along it (-x), its reference up and to the right (off the heading axis)."""
+    from crover_opt.geometry import Polygon
+    from crover_opt.micro.controller import ControlConfig
+
+    model = model_for_robot(load_robot("differential_drive"), dt=0.1)
+    wall = [Polygon.from_vertices([[-30, -40], [3, -40], [3, 0], [-30, 0]])]   # top y = 0
+    ctl = SwarmController(model, 1, wall, config=ControlConfig(
+        solver=solver, turn_on_the_spot=turn_on_the_spot))
+    gap = ctl.obstacle_radius - 1e-4            # inside the margin: rows relaxed to "no closer"
+    x = np.array([[0.0, gap, np.pi - 0.0146]])
+    return model, ctl, x
+
+
+def _drive(model, ctl, x, steps=60, speed_of_goal=1.1):
+    """The robot follows a reference moving up-right at ``speed_of_goal``; its states."""
+    from crover_opt.micro.safety import _moved
+
+    direction = np.array([np.cos(0.56), np.sin(0.56)])
+    times = model.dt * np.arange(1, ctl.horizon + 1)
+    path, velocity, turns = [x[0].copy()], np.zeros((1, 2)), 0
+    for j in range(steps):
+        ref = ((2.0 + speed_of_goal * (j * model.dt + times))[:, None] * direction)[None] \
+            + np.array([0.0, ctl.obstacle_radius])
+        u, report = ctl.step(x, velocity, ref)
+        turns += report.turns
+        nxt = _moved(model, x, u)
+        velocity = (nxt[:, :2] - x[:, :2]) / model.dt
+        x = nxt
+        path.append(x[0].copy())
+    return np.array(path), turns
+
+
+def test_lone_robot_at_rest_off_its_axis_turns_on_the_spot_and_leaves():
+    """At rest, the positions predicted by the linearised DMPC do not depend on the turn
+    rate: its QP keeps a robot whose reference lies off its axis where it is, for good
+    (ControlConfig.turn_on_the_spot).  The turn keeps every row: the distance to the wall
+    never shrinks while the robot stands within the margin, and no contact."""
+    model, ctl, x = _robot_along_wall(turn_on_the_spot=True)
+    path, turns = _drive(model, ctl, x)
+    assert turns == 1
+    assert np.linalg.norm(path[-1, :2] - path[0, :2]) > 2.0          # it left
+    assert path[:, 1].min() >= x[0, 1] - 1e-9                        # never closer to the wall
+    first = np.nonzero(np.abs(np.diff(path[:, 2])) > 1e-6)[0][0]
+    # it stood for blocked_after seconds, then turned on the spot before it moved
+    assert abs(first - ctl.cfg.blocked_after / model.dt) <= 2
+    assert np.allclose(path[first + 1, :2], path[first, :2])
+
+
+def test_lone_robot_at_rest_off_its_axis_stays_without_the_turn():
+    """The fixed point itself: without the rule the fast DMPC's robot moves 7 mm forward,
+    out of the margin, and then stands; the exact NLP (Ipopt, second-order) turns and
+    backs away at once, without the rule (the reference this mechanism is checked
+    against)."""
+    model, ctl, x = _robot_along_wall(turn_on_the_spot=False)
+    path, turns = _drive(model, ctl, x)
+    assert turns == 0
+    assert np.abs(path[5:] - path[5]).max() < 1e-6
+    assert np.linalg.norm(path[-1, :2] - path[0, :2]) < 0.01
+    model, ctl, x = _robot_along_wall(turn_on_the_spot=False, solver="exact")
+    path, turns = _drive(model, ctl, x)
+    assert np.linalg.norm(path[-1, :2] - path[0, :2]) > 2.0
+    assert path[:, 1].min() >= x[0, 1] - 1e-9
