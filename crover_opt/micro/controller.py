@@ -222,13 +222,8 @@ class SwarmController:
         t0 = time.perf_counter()
         pairs = neighbour_pairs(p, self.neighbour_reach, self.cfg.max_neighbours)
         close = neighbour_pairs(p, self.contact_reach)
-        caps = self.model.capabilities
-        turns = self.cfg.turn_on_the_spot and caps.turns_on_the_spot and self.cfg.hard_safety
-        keep_right = self.cfg.detour_angle is not None and self.cfg.hard_safety
-        if keep_right or turns:     # both rules read who waits (rotations keep distances)
-            waiting = _waiting(p, velocities, references, close, active, self.model)
-        if keep_right:
-            references = self._keep_right(p, references, waiting)
+        if self.cfg.detour_angle is not None and self.cfg.hard_safety:
+            references = self._keep_right(p, velocities, references, close, active)
         t1 = time.perf_counter()
         planes = orca_half_planes(p, velocities, self.orca_radius, tau=self.cfg.orca_tau,
                                   dt=self.model.dt, pairs=pairs)
@@ -237,6 +232,7 @@ class SwarmController:
                                      self.obstacle_reach)
         n_walls = len(walls.owner)          # the polytope rows (Voronoi rows may follow)
         t3 = time.perf_counter()
+        caps = self.model.capabilities
         if caps.voronoi_rows_in_qp and self.cfg.hard_safety:
             # Buffered-Voronoi rows (see micro/safety.py) join the polytope rows: each
             # robot plans inside its half of the gap to every close neighbour, which keeps
@@ -272,8 +268,9 @@ class SwarmController:
                     # the fast DMPC does: the DMPC's own row starts from its last answer
                     # (not the filtered or reversing speed) and holds to Ipopt's tolerance
                     u[i, si] = self.model.within_speed_step(u[i, si], self._speed[i])
-        if turns:
-            report.turns = self._turn_on_the_spot(x, u, references, waiting)
+        if self.cfg.turn_on_the_spot and caps.turns_on_the_spot and self.cfg.hard_safety:
+            report.turns = self._turn_on_the_spot(x, u, velocities, references, close,
+                                                  active)
         t4 = time.perf_counter()
         if not self.cfg.hard_safety:
             pass
@@ -352,7 +349,7 @@ class SwarmController:
             return sol.u
         return self.model.braking_input(state)[0]
 
-    def _keep_right(self, p, references, waiting):
+    def _keep_right(self, p, velocities, references, close, active):
         """The right-hand rule of deadlocks (``ControlConfig.detour_angle``): the references
         of robots that stand blocked are turned to the right about their positions.
 
@@ -363,12 +360,16 @@ class SwarmController:
         macro step's waypoints start at the robot, so the first is under a radius away at
         each plan.  On narrow_passages a plan comes every 1.4 s, under ``blocked_after``,
         and the rule never fired: 48 robots stood jammed at a passage mouth from 40 s to
-        the 300 s bound.)  ``waiting``: :func:`_waiting`.  Returns the references (a copy
-        where changed).
+        the 300 s bound.)  Returns the references (a copy where changed).
         """
         cfg, dt = self.cfg, self.model.dt
-        slow, wants, crowded = waiting
-        still = slow & wants & crowded
+        speed = np.linalg.norm(np.asarray(velocities, dtype=float), axis=1)
+        wants = np.linalg.norm(references[:, -1] - p, axis=1) > self.model.radius
+        crowded = np.zeros(len(p), dtype=bool)
+        crowded[close[0]] = True
+        if active is not None:
+            wants &= np.asarray(active, dtype=bool)
+        still = (speed < STILL_SPEED * self.model.v_max) & wants & crowded
         self._blocked = np.where(still & (self._detour <= 0), self._blocked + dt, 0.0)
         start = self._blocked >= cfg.blocked_after
         self._detour[start] = cfg.detour_for
@@ -384,18 +385,24 @@ class SwarmController:
         refs[turning] = p[turning, None] + rel @ rot.T
         return refs
 
-    def _turn_on_the_spot(self, x, u, references, waiting) -> int:
+    def _turn_on_the_spot(self, x, u, velocities, references, close, active) -> int:
         """Lone robots at rest turn toward their reference (``ControlConfig.
         turn_on_the_spot``), in place on ``u``: zero forward speed (reached within
         ``a_max``) and the turn rate that brings the heading axis onto the direction of
-        the horizon's last reference.  ``waiting``: :func:`_waiting`.  Returns the number
-        of robots that start turning.
+        the horizon's last reference.  Returns the number of robots that start turning.
         """
         cfg, m, dt = self.cfg, self.model, self.model.dt
-        to_ref = references[:, -1] - x[:, :2]
+        p = x[:, :2]
+        to_ref = references[:, -1] - p
         axis_error = _axis_error(np.arctan2(to_ref[:, 1], to_ref[:, 0]), m.heading(x))
-        slow, wants, crowded = waiting
-        still = slow & wants & ~crowded & (self._turn <= 0) & (np.abs(axis_error) > AXIS_OFF)
+        speed = np.linalg.norm(np.asarray(velocities, dtype=float), axis=1)
+        wants = np.linalg.norm(to_ref, axis=1) > m.radius
+        if active is not None:
+            wants &= np.asarray(active, dtype=bool)
+        alone = np.ones(len(p), dtype=bool)
+        alone[close[0]] = False
+        still = (speed < STILL_SPEED * m.v_max) & wants & alone & (self._turn <= 0) \
+            & (np.abs(axis_error) > AXIS_OFF)
         self._alone_still = np.where(still, self._alone_still + dt, 0.0)
         start = self._alone_still >= cfg.blocked_after
         self._turn[start] = cfg.detour_for
@@ -453,21 +460,6 @@ class SwarmController:
             u[backing, 1] = np.clip((target - x[backing, 3]) / dt, -rate_max, rate_max)
             self._reverse[backing] -= dt
         return int(start.sum())
-
-
-def _waiting(p, velocities, references, close, active, model):
-    """Who may be waiting, as the deadlock rules read it: ``(slow, wants, crowded)``, each
-    ``(R,)`` bool.  Slow: slower than ``STILL_SPEED v_max`` (the true planar velocity, not
-    the measured positions, which may be noisy); wants: active and its horizon's last
-    reference more than a radius away; crowded: some neighbour within contact range
-    (``close``, the pairs of :func:`neighbour_pairs`)."""
-    speed = np.linalg.norm(np.asarray(velocities, dtype=float), axis=1)
-    wants = np.linalg.norm(references[:, -1] - p, axis=1) > model.radius
-    if active is not None:
-        wants &= np.asarray(active, dtype=bool)
-    crowded = np.zeros(len(p), dtype=bool)
-    crowded[close[0]] = True
-    return speed < STILL_SPEED * model.v_max, wants, crowded
 
 
 def _axis_error(direction, heading):
