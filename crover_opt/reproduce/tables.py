@@ -130,6 +130,20 @@ def _quartiles(cell: list[RunRecord]) -> tuple[float, float, float]:
     return tuple(float(v) for v in np.percentile(np.concatenate(arrays), [25, 50, 75]))
 
 
+def binding_steps(cell: list[RunRecord]) -> tuple[int, int]:
+    """Macro steps at which a CVaR row (9i) binds, and all macro steps, over the cell's runs
+    (plan.json's ``binding_cvar_rows``): where alpha can change a plan at all."""
+    binding = total = 0
+    for record in cell:
+        for step in record.plans():
+            rows = step.get("binding_cvar_rows")
+            if rows is None:
+                continue
+            total += 1
+            binding += int(rows > 0)
+    return binding, total
+
+
 def alpha_table(out: Path, grid: Grid, results: Results) -> list[Path]:
     """Fig. 7's numbers: per-robot minimum obstacle clearance and D at each alpha, for each
     of Fig. 7's swarm sizes."""
@@ -143,25 +157,30 @@ def alpha_table(out: Path, grid: Grid, results: Results) -> list[Path]:
             per = _s(median_clearance(r) for r in cell)
             d = _s(r.value("D_mean_m") for r in cell)
             ref = paper.FIG7_D.get(a) if n == paper.FIG7_ROBOTS else None
+            binding, steps = binding_steps(cell)
             rows.append([n, a, len(specs), len(cell), len(_ok(cell)), q1, q2, q3, per.mean,
                          per.sd, _s(r.value("min_dio_m") for r in cell).lo, d.mean, d.sd,
-                         ref])
+                         binding, steps, ref])
             md.append([n, a, _count(cell, specs, results),
                        f"{q2:.3f}" if math.isfinite(q2) else "NaN",
                        f"{q1:.3f}-{q3:.3f}" if math.isfinite(q1) else "NaN", per.text(3),
-                       d.text(), _paper(ref)])
+                       d.text(), f"{binding} of {steps}", _paper(ref)])
     return write_table(
         out, "fig7_alpha", f"Fig. 7 data: scenario2, {' and '.join(map(str, sizes))} robots "
         f"(the paper's: {paper.FIG7_ROBOTS})",
         ["robots", "alpha", "planned runs", "finished runs", "successful runs",
          "per-robot min d_io q1 (m)", "median (m)", "q3 (m)", "per-run median mean (m)",
-         "per-run median sd (m)", "min d_io (m)", "D (m)", "D sd", "paper D (m)"], rows,
+         "per-run median sd (m)", "min d_io (m)", "D (m)", "D sd",
+         "macro steps with a binding CVaR row", "macro steps", "paper D (m)"], rows,
         "Per-robot min d_io: each robot's minimum distance to obstacles over its whole "
         "trajectory, pooled over the runs (quartiles) and as each run's median (mean ± sd "
-        "over seeds). D over every finished run. 'paper:' the paper's text after Fig. 7 "
-        f"(its {paper.FIG7_ROBOTS} robots only).",
+        "over seeds). D over every finished run. Binding: macro steps of the cell's runs "
+        "at which a CVaR row (9i) of the plan binds (within 1e-3 m of epsilon), of all "
+        "their macro steps; only there can alpha change a plan. 'paper:' the paper's text "
+        f"after Fig. 7 (its {paper.FIG7_ROBOTS} robots only).",
         ["robots", "alpha", "ok / runs / planned", "median per-robot min d_io (m)",
-         "quartiles (m)", "per-run median (m)", "D (m)", "paper: D (m)"], md)
+         "quartiles (m)", "per-run median (m)", "D (m)", "binding macro steps",
+         "paper: D (m)"], md)
 
 
 def kappa_table(out: Path, grid: Grid, results: Results) -> list[Path]:

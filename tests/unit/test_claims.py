@@ -348,3 +348,21 @@ def test_alpha_plan_claim_follows_the_planned_mass_near_obstacles(tmp_path):
     assert _find(_verdicts(res), "the plans") == PARTLY
     put_plans(1, [0.1, 0.1])
     assert _find(_verdicts(res), "the plans") == FAILS
+
+
+def test_binding_steps_count_the_macro_steps_with_a_binding_cvar_row(tmp_path):
+    import json
+
+    from crover_opt.reproduce.tables import binding_steps
+
+    res = _baseline()
+    cell = [res.records[s.run_id] for s in GRID.alpha_cell(ALPHAS[0])]
+    assert binding_steps(cell) == (0, 0)                       # no plan.json on disk
+    rows = ([0, 2, 1, 0], [0, 0, None, 3])   # None: a step without the key (not counted)
+    for record, per_step in zip(cell, rows, strict=False):
+        record.folder = tmp_path / record.run_id
+        record.folder.mkdir()
+        (record.folder / "plan.json").write_text(json.dumps(
+            {"macro_steps": [{"macro_step": k, "binding_cvar_rows": b}
+                             for k, b in enumerate(per_step)]}))
+    assert binding_steps(cell) == (3, 7)
