@@ -28,8 +28,12 @@ def execute(path: Path, *, small: bool = False, timeout: int = 3600,
     nb = nbformat.read(path, as_version=4)
     env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}   # inline figures
     env["CROVER_NOTEBOOK_SIZE"] = "small" if small else "full"
+    # A cell's outputs (its figures) arrive on IOPub after the execute reply; nbclient's
+    # default waits 4 s for them and then drops them with a warning, which a loaded machine
+    # can exceed: wait up to a minute, and raise rather than keep a notebook without them.
     client = NotebookClient(nb, timeout=timeout, kernel_name="python3", record_timing=False,
-                            allow_errors=allow_errors,
+                            allow_errors=allow_errors, iopub_timeout=60,
+                            raise_on_iopub_timeout=True,
                             resources={"metadata": {"path": str(path.parent)}})
     client.execute(env=env)
     return nb

@@ -116,13 +116,15 @@ def test_a_swarm_larger_than_the_map_is_refused_fast(tmp_path):
 def test_unreachable_scheduler_is_refused_within_10_s(tmp_path):
     import socket
 
-    with socket.socket() as s:                    # a port that nothing listens on
+    (tmp_path / "s.toml").write_text('[grid]\nscenarios = ["uav_lab"]\nrobots = [3]\n')
+    # A port that nothing listens on: held bound (not listening) for the whole test, so a
+    # connect is refused and no other process can take the port in between.
+    with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    (tmp_path / "s.toml").write_text('[grid]\nscenarios = ["uav_lab"]\nrobots = [3]\n')
-    start = time.monotonic()
-    proc = run("sweep", "s.toml", "--scheduler", f"tcp://127.0.0.1:{port}", "--out", "o",
-               cwd=tmp_path)
+        start = time.monotonic()
+        proc = run("sweep", "s.toml", "--scheduler", f"tcp://127.0.0.1:{port}", "--out", "o",
+                   cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert "--scheduler: no scheduler answers" in proc.stderr
     assert time.monotonic() - start < 10

@@ -220,7 +220,9 @@ def test_cli_pc_run_writes_the_contract(tmp_path):
     assert status == 3                      # the time bound: a partial run
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["method"] == "pc" and metrics["stopped"] == "max_time"
-    assert metrics["t_p_s"] < 0.1           # no macroscopic layer
+    # no macroscopic layer: the whole t_p is the guidance's bookkeeping, no planning (a
+    # structural check: a wall-clock bound failed on a loaded machine)
+    assert metrics["t_p_s"] == metrics["t_p_estimation_s"]
 
 
 def test_pc_blocked_robot_follows_the_circle_clockwise_and_leaves_by_bug2(scenario1):

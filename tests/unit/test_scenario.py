@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import time
 
 import numpy as np
 import pytest
@@ -281,12 +280,18 @@ def test_union_enclosing_a_hole_fills_it(write_scenario):
     assert any("encloses a hole; filled" in w for w in s.warnings)
 
 
-def test_a_swarm_larger_than_the_map_is_refused_at_once():
-    t0 = time.process_time()
+def test_a_swarm_larger_than_the_map_is_refused_at_once(monkeypatch):
+    """An area bound refuses it before any placement starts (the placement is not tried:
+    checked by what runs, not by a clock, which a loaded machine moves)."""
+    import crover_opt.scenario as scenario_module
+
+    def placement(*args, **kwargs):
+        raise AssertionError("the placement ran for a swarm the map cannot hold")
+
+    monkeypatch.setattr(scenario_module, "sample_start_positions", placement)
     with pytest.raises(ScenarioError, match=r"swarm\.robots \(--robots\): 100000 robots .* "
                        "of free space"):
         load_scenario("ddr_lab", robots=100_000)
-    assert time.process_time() - t0 < 1.0      # an area bound, not a placement loop
 
 
 def test_non_convex_obstacles_are_decomposed():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import time
 
 import numpy as np
 
@@ -41,9 +42,20 @@ def test_warm_up_compiles_what_a_control_step_calls(monkeypatch):
 
 
 def test_message_when_the_work_is_long_and_only_once(monkeypatch):
+    """Work that outlasts MESSAGE_AFTER_S: the message, then the time.  The work here lasts
+    until the timer has spoken (bounded), so the outcome does not hang on which thread the
+    scheduler runs first (with kernels already compiled the real work takes ~1 ms, and the
+    timer could lose that race on a loaded machine)."""
     monkeypatch.setattr(warmup, "_warm", set())
     monkeypatch.setattr(warmup, "MESSAGE_AFTER_S", 0.0)   # any work counts as long here
     stream = io.StringIO()
+
+    def long_work(model) -> None:
+        deadline = time.monotonic() + 30.0
+        while warmup.WARM_UP_MESSAGE not in stream.getvalue() and time.monotonic() < deadline:
+            time.sleep(0.001)
+
+    monkeypatch.setattr(warmup, "_compile", long_work)
     warmup.warm_up(None, progress=True, stream=stream)
     assert stream.getvalue().startswith(warmup.WARM_UP_MESSAGE)
     assert stream.getvalue().rstrip().endswith(" s")
