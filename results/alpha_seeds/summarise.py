@@ -1,0 +1,218 @@
+"""Fig. 7 at 250 robots over many seeds: does alpha move the per-robot clearance?
+
+    crover sweep results/alpha_seeds/alpha_seeds.toml --out results/alpha_seeds/sweep
+    .venv/bin/python results/alpha_seeds/summarise.py
+
+The reproduction's Fig. 7 cell has three seeds per alpha (the scenario file's, 1 and 2), too
+few to tell a small effect from the spread the seeds make.  This adds the sweep's seeds
+3-22 (scenario2, 250 robots, C-ROVER, alpha 0.05 and 0.3, everything else the defaults) to
+the reproduction's three and compares the two alphas seed by seed (each seed is one set of
+start positions, run at both alphas):
+
+* each run's median over its robots of the robot's minimum obstacle clearance over the
+  whole trajectory (Fig. 7's quantity), its lower quartile, and D;
+* the paired differences (alpha 0.05 minus alpha 0.3): mean with a 95 % t interval, the
+  seeds where 0.05 is larger, a two-sided sign test and Wilcoxon's signed-rank test;
+* the macro steps at which a CVaR row (9i) binds (plan.json).
+
+Writes table.md, table.csv and alpha_seeds.png here.  Per-robot clearances come from each
+run's summary.json, written from trajectories.npz when missing (the sweep's summaries are
+committed, the trajectories are not).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
+ALPHAS = (0.05, 0.3)
+ROBOTS = 250
+
+
+def _sweep_runs() -> dict:
+    """(seed, alpha) -> run folder and spec of the sweep's runs."""
+    from crover_opt.sweep import load_sweep
+
+    sweep = load_sweep(HERE / "alpha_seeds.toml")
+    return {(s.seed, s.alpha): (HERE / "sweep" / "runs" / s.run_id, s) for s in sweep.runs}
+
+
+def _reproduction_runs() -> dict:
+    """(seed, alpha) -> run folder and spec of the reproduction's Fig. 7 cell at 250 robots
+    (seed None: the scenario file's)."""
+    from crover_opt.reproduce.grid import FULL, Grid
+
+    grid = Grid(FULL)
+    return {(s.seed, a): (ROOT / "results" / "sweep" / "runs" / s.run_id, s)
+            for a in ALPHAS for s in grid.alpha_cell(a, ROBOTS)}
+
+
+def _summary(folder: Path, spec) -> dict | None:
+    from crover_opt.reproduce.records import summary_matches, write_summary
+
+    if not (folder / "metrics.json").is_file():
+        return None
+    metrics = json.loads((folder / "metrics.json").read_text())
+    summary = None
+    if (folder / "summary.json").is_file():
+        summary = json.loads((folder / "summary.json").read_text())
+    if not summary_matches(summary, metrics):
+        if not (folder / "trajectories.npz").is_file():
+            return None
+        summary = write_summary(folder, spec)
+    return summary
+
+
+def _binding(folder: Path) -> tuple[int, int]:
+    plans = json.loads((folder / "plan.json").read_text()).get("macro_steps", [])
+    rows = [p.get("binding_cvar_rows") for p in plans if p.get("binding_cvar_rows") is not None]
+    return sum(1 for r in rows if r > 0), len(rows)
+
+
+def collect() -> list[dict]:
+    from crover_opt.reproduce.provenance import staleness
+
+    runs = {**_reproduction_runs(), **_sweep_runs()}
+    out = []
+    for seed in sorted({s for s, _ in runs}, key=lambda s: -1 if s is None else s):
+        row = {"seed": "file" if seed is None else seed}
+        for a in ALPHAS:
+            folder, spec = runs[(seed, a)]
+            summary = _summary(folder, spec)
+            if summary is None:
+                break
+            metrics = json.loads((folder / "metrics.json").read_text())
+            clearance = np.array([math.nan if v is None else v
+                                  for v in summary["min_dio_per_robot_m"]], float)
+            clearance = clearance[np.isfinite(clearance)]
+            binding, steps = _binding(folder)
+            key = f"a{a:g}"
+            row.update({f"{key}_median_m": float(np.median(clearance)),
+                        f"{key}_q1_m": float(np.percentile(clearance, 25)),
+                        f"{key}_D_m": metrics["D_mean_m"],
+                        f"{key}_success": bool(metrics["success"]),
+                        f"{key}_contact": bool(metrics["contact"]),
+                        f"{key}_binding_steps": binding, f"{key}_macro_steps": steps,
+                        f"{key}_commit": metrics["git_commit"][:7],
+                        f"{key}_stale": staleness(metrics) or ""})
+            row[f"{key}_clearances"] = clearance
+        else:
+            out.append(row)
+    return out
+
+
+def paired(diff: np.ndarray) -> dict:
+    """Mean, 95 % t interval, count of positive differences, sign and Wilcoxon p-values."""
+    from scipy import stats
+
+    n = diff.size
+    mean, sd = float(diff.mean()), float(diff.std(ddof=1)) if n > 1 else math.nan
+    half = float(stats.t.ppf(0.975, n - 1) * sd / math.sqrt(n)) if n > 1 else math.nan
+    positive = int((diff > 0).sum())
+    nonzero = int((diff != 0).sum())
+    sign_p = float(stats.binomtest(positive, nonzero, 0.5).pvalue) if nonzero else math.nan
+    wilcoxon_p = float(stats.wilcoxon(diff).pvalue) if nonzero else math.nan
+    return {"n": n, "mean": mean, "lo": mean - half, "hi": mean + half, "positive": positive,
+            "sign_p": sign_p, "wilcoxon_p": wilcoxon_p}
+
+
+def write(rows: list[dict]) -> None:
+    columns = [k for k in rows[0] if not k.endswith("_clearances")]
+    with open(HERE / "table.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    commits = sorted({r[f"a{a:g}_commit"] for r in rows for a in ALPHAS})
+    stale = sorted({f"{r['seed']} at alpha {a:g} ({r[f'a{a:g}_stale']})" for r in rows
+                    for a in ALPHAS if r[f"a{a:g}_stale"]})
+    quantities = (("median per-robot min d_io (m)", "median_m", 3),
+                  ("lower quartile of per-robot min d_io (m)", "q1_m", 3),
+                  ("D (m)", "D_m", 2))
+    lines = [f"### Fig. 7 at {ROBOTS} robots over {len(rows)} seeds (scenario2, C-ROVER)", "",
+             f"Made by `results/alpha_seeds/summarise.py` from runs at commit(s) "
+             f"{', '.join(commits)}: the reproduction's three seeds (file, 1, 2) and "
+             "`alpha_seeds.toml`'s seeds 3-22. Paired by seed (the same start positions at "
+             "both alphas); difference = alpha 0.05 minus alpha 0.3. "
+             + (f"Stale runs (made by run code that differs from HEAD's): {'; '.join(stale)}."
+                if stale else "Every run was made by the run code at HEAD (none stale)."),
+             "",
+             "| quantity | alpha 0.05 (mean over seeds) | alpha 0.3 | mean difference "
+             "[95 % t interval] | seeds larger at 0.05 | sign test p | Wilcoxon p |",
+             "|---|---|---|---|---|---|---|"]
+    for label, key, digits in quantities:
+        lo = np.array([r[f"a0.05_{key}"] for r in rows])
+        hi = np.array([r[f"a0.3_{key}"] for r in rows])
+        p = paired(lo - hi)
+        lines.append(f"| {label} | {lo.mean():.{digits}f} | {hi.mean():.{digits}f} | "
+                     f"{p['mean']:+.{digits}f} [{p['lo']:+.{digits}f}, {p['hi']:+.{digits}f}]"
+                     f" | {p['positive']} of {p['n']} | {p['sign_p']:.2f} | "
+                     f"{p['wilcoxon_p']:.2f} |")
+    ok = {a: sum(r[f"a{a:g}_success"] and not r[f"a{a:g}_contact"] for r in rows)
+          for a in ALPHAS}
+    bind = {a: (sum(r[f"a{a:g}_binding_steps"] for r in rows),
+                sum(r[f"a{a:g}_macro_steps"] for r in rows)) for a in ALPHAS}
+    lines += ["", f"Runs arrived without contact: {ok[0.05]} of {len(rows)} at alpha 0.05, "
+              f"{ok[0.3]} of {len(rows)} at 0.3. Macro steps with a binding CVaR row (9i): "
+              f"{bind[0.05][0]} of {bind[0.05][1]} at alpha 0.05, {bind[0.3][0]} of "
+              f"{bind[0.3][1]} at 0.3.", "",
+              "| seed | median min d_io 0.05 / 0.3 (m) | D 0.05 / 0.3 (m) | binding steps "
+              "0.05 / 0.3 |", "|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['seed']} | {r['a0.05_median_m']:.3f} / {r['a0.3_median_m']:.3f} "
+                     f"| {r['a0.05_D_m']:.2f} / {r['a0.3_D_m']:.2f} | "
+                     f"{r['a0.05_binding_steps']} of {r['a0.05_macro_steps']} / "
+                     f"{r['a0.3_binding_steps']} of {r['a0.3_macro_steps']} |")
+    (HERE / "table.md").write_text("\n".join(lines) + "\n")
+
+
+def figure(rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
+    top = max(float(np.concatenate([r[f"a{a:g}_clearances"] for r in rows]).max())
+              for a in ALPHAS)
+    bins = np.linspace(0.0, top, 61)
+    for a, colour in zip(ALPHAS, ("tab:blue", "tab:orange"), strict=True):
+        pooled = np.concatenate([r[f"a{a:g}_clearances"] for r in rows])
+        left.hist(pooled, bins=bins, histtype="step", lw=1.6, color=colour,
+                  label=f"alpha {a:g} ({pooled.size} robot-runs)")
+    left.set(xlabel="robot's minimum obstacle clearance over its trajectory (m)",
+             ylabel="robots (pooled over seeds)",
+             title=f"scenario2, {ROBOTS} robots, {len(rows)} seeds")
+    left.legend()
+    lo = np.array([r["a0.05_median_m"] for r in rows])
+    hi = np.array([r["a0.3_median_m"] for r in rows])
+    right.scatter(hi, lo, s=18, color="tab:green", label="one seed (same start positions)")
+    span = [min(lo.min(), hi.min()) - 0.05, max(lo.max(), hi.max()) + 0.05]
+    right.plot(span, span, "k--", lw=1, label="equal")
+    right.set(xlabel="median clearance at alpha 0.3 (m)",
+              ylabel="median clearance at alpha 0.05 (m)", title="paired by seed")
+    right.legend()
+    fig.tight_layout()
+    fig.savefig(HERE / "alpha_seeds.png", dpi=120)
+    plt.close(fig)
+
+
+def main() -> int:
+    rows = collect()
+    if len(rows) < 2:
+        print(f"only {len(rows)} complete seed pairs on disk", file=sys.stderr)
+        return 1
+    write(rows)
+    figure(rows)
+    print((HERE / "table.md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
