@@ -158,6 +158,11 @@ def write(rows: list[dict]) -> None:
           for a in ALPHAS}
     bind = {a: (sum(r[f"a{a:g}_binding_steps"] for r in rows),
                 sum(r[f"a{a:g}_macro_steps"] for r in rows)) for a in ALPHAS}
+    near = {a: np.concatenate([r[f"a{a:g}_clearances"] for r in rows]) for a in ALPHAS}
+    lines += ["", "Robot-runs whose minimum clearance is below 0.1 / 0.25 / 0.5 m (pooled): "
+              + "; ".join(f"alpha {a:g}: " + " / ".join(str(int((near[a] < d).sum()))
+                                                      for d in (0.1, 0.25, 0.5))
+                          + f" of {near[a].size}" for a in ALPHAS) + "."]
     lines += ["", f"Runs arrived without contact: {ok[0.05]} of {len(rows)} at alpha 0.05, "
               f"{ok[0.3]} of {len(rows)} at 0.3. Macro steps with a binding CVaR row (9i): "
               f"{bind[0.05][0]} of {bind[0.05][1]} at alpha 0.05, {bind[0.3][0]} of "
@@ -197,7 +202,7 @@ def figure(rows: list[dict]) -> None:
     right.plot(span, span, "k--", lw=1, label="equal")
     right.set(xlabel="median clearance at alpha 0.3 (m)",
               ylabel="median clearance at alpha 0.05 (m)", title="paired by seed")
-    right.legend()
+    right.legend(loc="best")
     fig.tight_layout()
     fig.savefig(HERE / "alpha_seeds.png", dpi=120)
     plt.close(fig)
