@@ -1,13 +1,15 @@
-"""Fig. 7 at 250 robots over many seeds: does alpha move the per-robot clearance?
+"""Fig. 7 over many seeds (250 and 1000 robots): does alpha move the per-robot clearance?
 
     crover sweep results/alpha_seeds/alpha_seeds.toml --out results/alpha_seeds/sweep
     .venv/bin/python results/alpha_seeds/summarise.py
+    crover sweep results/alpha_seeds/alpha_seeds_1000.toml --out results/alpha_seeds/sweep1000
+    .venv/bin/python results/alpha_seeds/summarise.py --robots 1000
 
-The reproduction's Fig. 7 cell has three seeds per alpha (the scenario file's, 1 and 2), too
-few to tell a small effect from the spread the seeds make.  This adds the sweep's seeds
-3-22 (scenario2, 250 robots, C-ROVER, alpha 0.05 and 0.3, everything else the defaults) to
-the reproduction's three and compares the two alphas seed by seed (each seed is one set of
-start positions, run at both alphas):
+The reproduction's Fig. 7 cell has three seeds per alpha (the scenario file's, 1 and 2),
+too few to tell a small effect from the spread the seeds make.  This adds a sweep's seeds
+(3-22 at 250 robots; from 3 on at 1000) to the reproduction's three (scenario2, C-ROVER,
+alpha 0.05 and 0.3, everything else the defaults) and compares the two alphas seed by
+seed (each seed is one set of start positions, run at both alphas):
 
 * each run's median over its robots of the robot's minimum obstacle clearance over the
   whole trajectory (Fig. 7's quantity), its lower quartile, and D;
@@ -15,9 +17,10 @@ start positions, run at both alphas):
   seeds where 0.05 is larger, a two-sided sign test and Wilcoxon's signed-rank test;
 * the macro steps at which a CVaR row (9i) binds (plan.json).
 
-Writes table.md, table.csv and alpha_seeds.png here.  Per-robot clearances come from each
-run's summary.json, written from trajectories.npz when missing (the sweep's summaries are
-committed, the trajectories are not).
+Writes table.md, table.csv and alpha_seeds.png here (table_1000.md, table_1000.csv and
+alpha_seeds_1000.png with ``--robots 1000``, the paper's size, from alpha_seeds_1000.toml).
+Per-robot clearances come from each run's summary.json, written from trajectories.npz when
+missing (the sweep's summaries are committed, the trajectories are not).
 """
 
 from __future__ import annotations
@@ -33,15 +36,23 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 ALPHAS = (0.05, 0.3)
-ROBOTS = 250
+ROBOTS = 250                  # set by --robots
+SWEEPS = {250: ("alpha_seeds.toml", "sweep", ""), 1000: ("alpha_seeds_1000.toml", "sweep1000",
+                                                          "_1000")}
+
+
+def _files() -> tuple[str, str, str]:
+    """The sweep file, its output folder and the suffix of this size's outputs."""
+    return SWEEPS[ROBOTS]
 
 
 def _sweep_runs() -> dict:
     """(seed, alpha) -> run folder and spec of the sweep's runs."""
     from crover_opt.sweep import load_sweep
 
-    sweep = load_sweep(HERE / "alpha_seeds.toml")
-    return {(s.seed, s.alpha): (HERE / "sweep" / "runs" / s.run_id, s) for s in sweep.runs}
+    toml, folder, _ = _files()
+    sweep = load_sweep(HERE / toml)
+    return {(s.seed, s.alpha): (HERE / folder / "runs" / s.run_id, s) for s in sweep.runs}
 
 
 def _reproduction_runs() -> dict:
@@ -125,7 +136,8 @@ def paired(diff: np.ndarray) -> dict:
 
 def write(rows: list[dict]) -> None:
     columns = [k for k in rows[0] if not k.endswith("_clearances")]
-    with open(HERE / "table.csv", "w", newline="") as f:
+    suffix = _files()[2]
+    with open(HERE / f"table{suffix}.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
@@ -138,7 +150,7 @@ def write(rows: list[dict]) -> None:
     lines = [f"### Fig. 7 at {ROBOTS} robots over {len(rows)} seeds (scenario2, C-ROVER)", "",
              f"Made by `results/alpha_seeds/summarise.py` from runs at commit(s) "
              f"{', '.join(commits)}: the reproduction's three seeds (file, 1, 2) and "
-             "`alpha_seeds.toml`'s seeds 3-22. Paired by seed (the same start positions at "
+             f"`{_files()[0]}`'s seeds from 3 on. Paired by seed (the same start positions at "
              "both alphas); difference = alpha 0.05 minus alpha 0.3. "
              + (f"Stale runs (made by run code that differs from HEAD's): {'; '.join(stale)}."
                 if stale else "Every run was made by the run code at HEAD (none stale)."),
@@ -174,7 +186,7 @@ def write(rows: list[dict]) -> None:
                      f"| {r['a0.05_D_m']:.2f} / {r['a0.3_D_m']:.2f} | "
                      f"{r['a0.05_binding_steps']} of {r['a0.05_macro_steps']} / "
                      f"{r['a0.3_binding_steps']} of {r['a0.3_macro_steps']} |")
-    (HERE / "table.md").write_text("\n".join(lines) + "\n")
+    (HERE / f"table{suffix}.md").write_text("\n".join(lines) + "\n")
 
 
 def figure(rows: list[dict]) -> None:
@@ -204,18 +216,24 @@ def figure(rows: list[dict]) -> None:
               ylabel="median clearance at alpha 0.05 (m)", title="paired by seed")
     right.legend(loc="best")
     fig.tight_layout()
-    fig.savefig(HERE / "alpha_seeds.png", dpi=120)
+    fig.savefig(HERE / f"alpha_seeds{_files()[2]}.png", dpi=120)
     plt.close(fig)
 
 
-def main() -> int:
+def main(argv=None) -> int:
+    import argparse
+
+    global ROBOTS
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", type=int, default=250, choices=sorted(SWEEPS))
+    ROBOTS = parser.parse_args(argv).robots
     rows = collect()
     if len(rows) < 2:
         print(f"only {len(rows)} complete seed pairs on disk", file=sys.stderr)
         return 1
     write(rows)
     figure(rows)
-    print((HERE / "table.md").read_text())
+    print((HERE / f"table{_files()[2]}.md").read_text())
     return 0
 
 
