@@ -14,7 +14,7 @@ from .convergence import load_or_compute
 from .figures import convergence_figure, fig6, fig7, fig8
 from .grid import PARTS, QUICK, Grid, Profile
 from .provenance import reproduction_meta, staleness
-from .records import Results, load_record, summary_matches, write_summary
+from .records import Results, ensure_summary, load_record
 from .tables import alpha_table, comparison_table, convergence_table, kappa_table, lab_table
 
 __all__ = ["reproduce", "stale_runs", "set_aside", "FILES"]
@@ -68,11 +68,8 @@ def _records(out: Path, grid: Grid, specs, rows: dict, *, stale_of) -> Results:
                     error = "failed.json unreadable"
                 results.errors[spec.run_id] = str(error)
             continue
-        want_paths = spec.run_id in figure_runs and not (folder / "paths.npz").is_file()
-        if (folder / "trajectories.npz").is_file() and (
-                not summary_matches(record.summary, record.metrics) or want_paths):
-            record.summary = write_summary(folder, spec, paths=spec.run_id in figure_runs)
-        results.records[spec.run_id] = record
+        results.records[spec.run_id] = ensure_summary(record,
+                                                      paths=spec.run_id in figure_runs)
     return results
 
 

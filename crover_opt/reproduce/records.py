@@ -58,6 +58,17 @@ def summary_matches(summary: dict | None, metrics: dict) -> bool:
                                                     "t_s"))
 
 
+def ensure_summary(record: "RunRecord", *, paths: bool = False) -> "RunRecord":
+    """``record`` with its summary.json (and paths.npz with ``paths``) written from the
+    trajectories where missing or made from another run; unchanged without trajectories."""
+    folder = record.folder
+    want_paths = paths and not (folder / "paths.npz").is_file()
+    if (folder / "trajectories.npz").is_file() and (
+            not summary_matches(record.summary, record.metrics) or want_paths):
+        record.summary = write_summary(folder, record.spec, paths=paths)
+    return record
+
+
 def write_summary(folder: Path, spec: RunSpec, *, paths: bool = False) -> dict:
     """``summary.json`` (and ``paths.npz`` with ``paths``) of a finished run folder, from
     its ``trajectories.npz``; returns the summary."""

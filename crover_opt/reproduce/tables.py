@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..macro.problem import BINDING_TOLERANCE
 from . import paper
 from .grid import ALPHAS, COMPARISON_SCENARIOS, KAPPAS, LABS, TABLE_METHODS, Grid
 from .output import write_table
@@ -175,7 +176,8 @@ def alpha_table(out: Path, grid: Grid, results: Results) -> list[Path]:
         "Per-robot min d_io: each robot's minimum distance to obstacles over its whole "
         "trajectory, pooled over the runs (quartiles) and as each run's median (mean ± sd "
         "over seeds). D over every finished run. Binding: macro steps of the cell's runs "
-        "at which a CVaR row (9i) of the plan binds (within 1e-3 m of epsilon), of all "
+        f"at which a CVaR row (9i) of the plan binds (within {BINDING_TOLERANCE:g} m of "
+        "epsilon), of all "
         "their macro steps; only there can alpha change a plan. 'paper:' the paper's text "
         f"after Fig. 7 (its {paper.FIG7_ROBOTS} robots only).",
         ["robots", "alpha", "ok / runs / planned", "median per-robot min d_io (m)",

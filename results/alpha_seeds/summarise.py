@@ -26,7 +26,6 @@ missing (the sweep's summaries are committed, the trajectories are not).
 from __future__ import annotations
 
 import csv
-import json
 import math
 import sys
 from pathlib import Path
@@ -65,30 +64,10 @@ def _reproduction_runs() -> dict:
             for a in ALPHAS for s in grid.alpha_cell(a, ROBOTS)}
 
 
-def _summary(folder: Path, spec) -> dict | None:
-    from crover_opt.reproduce.records import summary_matches, write_summary
-
-    if not (folder / "metrics.json").is_file():
-        return None
-    metrics = json.loads((folder / "metrics.json").read_text())
-    summary = None
-    if (folder / "summary.json").is_file():
-        summary = json.loads((folder / "summary.json").read_text())
-    if not summary_matches(summary, metrics):
-        if not (folder / "trajectories.npz").is_file():
-            return None
-        summary = write_summary(folder, spec)
-    return summary
-
-
-def _binding(folder: Path) -> tuple[int, int]:
-    plans = json.loads((folder / "plan.json").read_text()).get("macro_steps", [])
-    rows = [p.get("binding_cvar_rows") for p in plans if p.get("binding_cvar_rows") is not None]
-    return sum(1 for r in rows if r > 0), len(rows)
-
-
 def collect() -> list[dict]:
     from crover_opt.reproduce.provenance import staleness
+    from crover_opt.reproduce.records import ensure_summary, load_record, summary_matches
+    from crover_opt.reproduce.tables import binding_steps
 
     runs = {**_reproduction_runs(), **_sweep_runs()}
     out = []
@@ -96,23 +75,21 @@ def collect() -> list[dict]:
         row = {"seed": "file" if seed is None else seed}
         for a in ALPHAS:
             folder, spec = runs[(seed, a)]
-            summary = _summary(folder, spec)
-            if summary is None:
+            record = load_record(folder, spec, stale_of=staleness)
+            if record is None or not summary_matches(ensure_summary(record).summary,
+                                                     record.metrics):
                 break
-            metrics = json.loads((folder / "metrics.json").read_text())
-            clearance = np.array([math.nan if v is None else v
-                                  for v in summary["min_dio_per_robot_m"]], float)
+            clearance = record.per_robot("min_dio_per_robot_m")
             clearance = clearance[np.isfinite(clearance)]
-            binding, steps = _binding(folder)
+            binding, steps = binding_steps([record])
             key = f"a{a:g}"
             row.update({f"{key}_median_m": float(np.median(clearance)),
                         f"{key}_q1_m": float(np.percentile(clearance, 25)),
-                        f"{key}_D_m": metrics["D_mean_m"],
-                        f"{key}_success": bool(metrics["success"]),
-                        f"{key}_contact": bool(metrics["contact"]),
+                        f"{key}_D_m": record.metrics["D_mean_m"],
+                        f"{key}_success": record.success, f"{key}_contact": record.contact,
                         f"{key}_binding_steps": binding, f"{key}_macro_steps": steps,
-                        f"{key}_commit": metrics["git_commit"][:7],
-                        f"{key}_stale": staleness(metrics) or ""})
+                        f"{key}_commit": record.metrics["git_commit"][:7],
+                        f"{key}_stale": record.stale or ""})
             row[f"{key}_clearances"] = clearance
         else:
             out.append(row)
