@@ -64,7 +64,7 @@ def cell_windows(folder: Path, cell: float, window: float, scenario: str | None 
     """Density, flow and speed of every occupied cell-window of one run (``scenario``: the
     map, if not the bundled one metrics.json names)."""
     metrics = json.loads((folder / "metrics.json").read_text())
-    scenario = load_scenario(scenario or metrics["scenario"], robots=int(metrics["n_robots"]))
+    scenario = load_scenario(scenario or metrics["scenario"])   # its map and target only
     data = np.load(folder / "trajectories.npz")
     x = data["positions"]
     dt, radius = float(data["dt"]), float(data["radius"])
@@ -103,8 +103,7 @@ def cell_windows(folder: Path, cell: float, window: float, scenario: str | None 
             rows["n"].append(int(n))
             rows["t"].append(mid * dt)
     out = {k: np.asarray(val, float) for k, val in rows.items()}
-    out.update(radius=radius, v_max=float(scenario.swarm.robot.v_max),
-               n_robots=int(metrics["n_robots"]), scenario=metrics["scenario"],
+    out.update(radius=radius, n_robots=int(metrics["n_robots"]), scenario=metrics["scenario"],
                commit=str(metrics.get("git_commit", ""))[:7]
                + ("+dirty" if metrics.get("git_dirty") else ""))
     return out
@@ -142,8 +141,8 @@ def main(argv=None) -> int:
             print(f"{folder}: no trajectories.npz", file=sys.stderr)
             return 2
         run = cell_windows(folder, args.cell, args.window, args.scenario)
-        runs.append((folder, run))
         table = binned(run)
+        runs.append((run, table))
         peak = max(table, key=lambda r: r["flow_p90"]) if table else None
         print(f"\n{folder.name}: {run['n_robots']} robots, {run['scenario']}, "
               f"{len(run['rho'])} cell-windows ({args.cell:g} m, {args.window:g} s), "
@@ -159,9 +158,8 @@ def main(argv=None) -> int:
         if peak:
             print(f"J_max {peak['flow_p90']:.3f} robots/(m s) (90th percentile) at packing "
                   f"{peak['packing_lo']:.2f}-{peak['packing_hi']:.2f} "
-                  f"(rho {peak['rho_median']:.2f}/m^2); free flow at v_max "
-                  f"{run['v_max']:g} m/s would pass rho v_max")
-    if args.csv:
+                  f"(rho {peak['rho_median']:.2f}/m^2)")
+    if args.csv and lines:
         import csv
 
         with args.csv.open("w", newline="") as fh:
@@ -175,9 +173,8 @@ def main(argv=None) -> int:
         import matplotlib.pyplot as plt
 
         fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
-        for folder, run in runs:
+        for run, table in runs:
             packing = run["rho"] * math.pi * run["radius"] ** 2
-            table = binned(run)
             label = f"{run['scenario']}, {run['n_robots']} robots, run code {run['commit']}"
             ax[0].scatter(packing, run["flow"], s=2, alpha=0.15)
             ax[0].plot([(r["packing_lo"] + r["packing_hi"]) / 2 for r in table],
@@ -191,7 +188,7 @@ def main(argv=None) -> int:
         for a in ax:
             a.legend(fontsize=8)
             a.grid(alpha=0.3)
-        commits = ", ".join(sorted({run["commit"] for _, run in runs}))
+        commits = ", ".join(sorted({run["commit"] for run, _ in runs}))
         fig.suptitle(f"fundamental diagram (scripts/fundamental_diagram.py; run code {commits})",
                      fontsize=9)
         fig.tight_layout()

@@ -31,9 +31,10 @@ def regions(x: np.ndarray) -> dict[str, np.ndarray]:
 
 def main(folder: Path) -> None:
     data = np.load(folder / "trajectories.npz")
-    x, r = data["positions"][-1], float(data["radius"])
+    positions = data["positions"]          # an npz member is read anew at every access
+    x, r = positions[-1], float(data["radius"])
     tree = cKDTree(x)
-    print(f"{folder}: {len(x)} robots at t = {(len(data['positions']) - 1) * float(data['dt']):.1f} s")
+    print(f"{folder}: {len(x)} robots at t = {(len(positions) - 1) * float(data['dt']):.1f} s")
     for name, inside in regions(x).items():
         n = int(inside.sum())
         if n < 7:
