@@ -29,7 +29,7 @@ from ..geometry import signed_distances
 from ..gmm import GaussianMixture, sqrtm_psd
 
 __all__ = ["APFConfig", "attractive_potential", "attractive_gradient", "repulsive_potential",
-           "repulsive_gradient", "apf_waypoints", "transport_targets"]
+           "repulsive_gradient", "apf_waypoints", "transport_targets", "quota_assignment"]
 
 
 @dataclass(frozen=True)
@@ -207,15 +207,13 @@ def transport_targets(positions, source: GaussianMixture, target: GaussianMixtur
     ``T_ij(x) = mu_j + A_ij (x - mu_i)``, ``A_ij = S_i^-1/2 (S_i^1/2 S_j S_i^1/2)^1/2 S_i^-1/2``.
     A robot belongs to the source component of highest responsibility; the robots of
     component ``i`` are split among its pairs in the proportions ``coupling[i, j]`` (largest
-    remainder), by a minimum-cost assignment of squared travel (scipy's
-    ``linear_sum_assignment``), so that each pair gets its share of the swarm.  Offsets beyond
+    remainder), by a minimum-cost assignment of squared travel
+    (:func:`quota_assignment`), so that each pair gets its share of the swarm.  Offsets beyond
     ``max_offset`` standard deviations of their component are shortened to it: a robot that
     fell behind is led back into its component rather than kept behind.
 
     Returns ``(N, 2)`` end points.
     """
-    from scipy.optimize import linear_sum_assignment
-
     x = np.atleast_2d(np.asarray(positions, dtype=float))
     coupling = np.asarray(coupling, dtype=float)
     resp = source.component_pdfs(x) * source.weights
@@ -246,11 +244,133 @@ def transport_targets(positions, source: GaussianMixture, target: GaussianMixtur
         quota = np.floor(share).astype(int)
         rest = len(robots) - quota.sum()
         quota[np.argsort(-(share - quota), kind="stable")[:rest]] += 1
-        slot_pair = np.repeat(np.arange(len(js)), quota)
-        travel = np.sum((ends[slot_pair] - x[robots][None]) ** 2, axis=2)   # (slots, robots)
-        slots, who = linear_sum_assignment(travel)
-        out[robots[who]] = ends[slot_pair[slots], who]
+        travel = np.sum((ends - x[robots][None]) ** 2, axis=2).T            # (robots, pairs)
+        pair = quota_assignment(travel, quota)
+        out[robots] = ends[pair, np.arange(len(robots))]
     return out
+
+
+def quota_assignment(cost, quota) -> np.ndarray:
+    """The least-cost split of ``n`` robots among ``k`` groups of given sizes: ``group``
+    ``(n,)`` minimising ``sum_r cost[r, group[r]]`` with ``quota[a]`` robots in group ``a``
+    (``sum(quota) == n``).
+
+    It is the assignment of the robots to ``n`` slots, ``quota[a]`` of them alike per group
+    (``linear_sum_assignment`` on the ``n x n`` matrix answers it in O(n^3): 20 s for 3000
+    robots), solved as a transportation problem with ``k`` sinks by successive shortest
+    paths: robots are added one at a time, each along a least-cost path that may move one
+    robot from each full group it passes to the next (Bellman-Ford on the ``k`` groups;
+    the cheapest move from group ``a`` to ``b`` is the member of ``a`` first in the order
+    of ``cost[:, b] - cost[:, a]``, which does not change as robots come and go). Each
+    addition keeps the partial assignment optimal for its group sizes (the Hungarian
+    method's invariant), so the result is an exact optimum; O(n k^2 log n + n k^3) time,
+    O(n k^2) memory.
+    """
+    cost = np.ascontiguousarray(cost, dtype=float)
+    quota = np.asarray(quota, dtype=np.int64)
+    n, k = cost.shape
+    if quota.shape != (k,) or quota.min(initial=0) < 0 or quota.sum() != n:
+        raise ValueError(f"quota must be {k} non-negative sizes summing to {n}, got {quota}")
+    if k == 1:
+        return np.zeros(n, dtype=np.int64)
+    # order[a, b]: the robots by the cost of a move from a to b; rank its inverse.
+    key = cost[:, None, :] - cost[:, :, None]                           # (n, a, b)
+    order = np.ascontiguousarray(np.argsort(key, axis=0, kind="stable").transpose(1, 2, 0))
+    rank = np.empty_like(order)
+    np.put_along_axis(rank, order, np.arange(n)[None, None, :], axis=2)
+    group = _successive_shortest_paths(cost, quota, order, rank)
+    if np.any(group < 0):   # a cycle of moves (not met in the tests): the slot assignment
+        from scipy.optimize import linear_sum_assignment
+        slot_group = np.repeat(np.arange(k), quota)
+        slots, who = linear_sum_assignment(cost[:, slot_group].T)
+        group = np.empty(n, dtype=np.int64)
+        group[who] = slot_group[slots]
+    return group
+
+
+@numba.njit(cache=True)
+def _successive_shortest_paths(cost, quota, order, rank):
+    """:func:`quota_assignment`'s loop; every entry -1 if a path would not close.
+
+    ``members[a, b]`` is a segment tree of counts over ``order[a, b]``: its leaf ``p`` is 1
+    while the robot ``order[a, b, p]`` is in group ``a``, so the cheapest move from ``a``
+    to ``b`` is the tree's first leaf set, found in O(log n) (ties cost no more than
+    distinct keys)."""
+    n, k = cost.shape
+    # A move's gain must beat the costs' rounding: a cycle of exactly tied moves (equal
+    # costs) can sum to -1e-15 and would turn the path search round it.
+    tol = 1e-12 * (1.0 + np.abs(cost).max())
+    size = 1
+    while size < n:
+        size *= 2
+    members = np.zeros((k, k, 2 * size), dtype=np.int32)
+    group = np.full(n, -1, dtype=np.int64)
+    count = np.zeros(k, dtype=np.int64)
+    move_cost = np.empty((k, k))
+    mover = np.empty((k, k), dtype=np.int64)
+    dist = np.empty(k)
+    pred = np.empty(k, dtype=np.int64)
+    for r in range(n):
+        for a in range(k):
+            for b in range(k):
+                move_cost[a, b] = np.inf
+                mover[a, b] = -1
+                if a == b or count[a] == 0:
+                    continue
+                node = 1
+                while node < size:
+                    node = 2 * node if members[a, b, 2 * node] > 0 else 2 * node + 1
+                s = order[a, b, node - size]
+                move_cost[a, b] = cost[s, b] - cost[s, a]
+                mover[a, b] = s
+        for b in range(k):
+            dist[b] = cost[r, b]
+            pred[b] = -1
+        for _ in range(k - 1):                 # Bellman-Ford: no negative cycle at an optimum
+            changed = False
+            for a in range(k):
+                if count[a] == 0:
+                    continue
+                for b in range(k):
+                    if dist[a] + move_cost[a, b] < dist[b] - tol:
+                        dist[b] = dist[a] + move_cost[a, b]
+                        pred[b] = a
+                        changed = True
+            if not changed:
+                break
+        target, best = -1, np.inf
+        for b in range(k):
+            if count[b] < quota[b] and dist[b] < best:
+                target, best = b, dist[b]
+        count[target] += 1
+        b, hops = target, 0
+        while pred[b] != -1:
+            hops += 1
+            if hops > k:
+                group[:] = -1
+                return group
+            a = pred[b]
+            s = mover[a, b]
+            _enter(members, rank, size, a, s, -1)
+            _enter(members, rank, size, b, s, 1)
+            group[s] = b
+            b = a
+        _enter(members, rank, size, b, r, 1)
+        group[r] = b
+    return group
+
+
+@numba.njit(cache=True)
+def _enter(members, rank, size, a, s, delta):
+    """Robot ``s`` enters (``delta`` 1) or leaves (-1) group ``a``: its leaf in every tree
+    ``members[a, c]``."""
+    for c in range(members.shape[1]):
+        if c == a:
+            continue
+        node = rank[a, c, s] + size
+        while node >= 1:
+            members[a, c, node] += delta
+            node //= 2
 
 
 def apf_waypoints(positions, mixtures, radius: float, obstacles, cfg: APFConfig,

@@ -104,3 +104,31 @@ def test_swarm_control_step(benchmark, n_robots):
         us_per_robot_step=1e6 * whole / len(x),
         shares={k: round(v / whole, 3) for k, v in total.items()},
         failures=int(sum(r.failures for r in reports)))
+
+
+@pytest.mark.parametrize("method", ["quota_assignment", "slot_assignment"])
+def test_transport_split_3000_robots(benchmark, method):
+    """transport_targets' split of one component's robots among its pairs: 3000 robots,
+    6 pairs (the 10,000-robot start's largest component). The slot assignment is scipy's
+    linear_sum_assignment on the 3000 x 3000 matrix (the code before session 17)."""
+    from scipy.optimize import linear_sum_assignment
+
+    from crover_opt.micro.apf import quota_assignment
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(3000, 2)) * 3
+    # transport_targets' ends: each pair's mean plus its affine map of the offset
+    scale = rng.uniform(0.5, 1.5, size=(6, 1, 1))
+    ends = rng.normal(size=(6, 1, 2)) * 5 + scale * x[None]
+    cost = np.sum((ends - x[None]) ** 2, axis=2).T
+    quota = rng.multinomial(3000, rng.dirichlet(np.ones(6)))
+
+    def slot_assignment():
+        slot_group = np.repeat(np.arange(6), quota)
+        return linear_sum_assignment(cost[:, slot_group].T)
+
+    fn = {"quota_assignment": lambda: quota_assignment(cost, quota),
+          "slot_assignment": slot_assignment}[method]
+    quick = method == "quota_assignment"
+    benchmark.pedantic(fn, rounds=3 if quick else 1, warmup_rounds=1 if quick else 0)
+    benchmark.extra_info.update(robots=3000, pairs=6)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from crover_opt.geometry import Polygon
@@ -13,6 +14,7 @@ from crover_opt.micro.apf import (
     apf_waypoints,
     attractive_gradient,
     attractive_potential,
+    quota_assignment,
     repulsive_gradient,
     repulsive_potential,
 )
@@ -107,3 +109,44 @@ def test_compiled_kde_pairs_give_numpys_gradient_to_the_bit():
     diff, arg = _pair_offsets(x, pairs, var)
     _add_pair_gradient(grad, pairs, diff, np.exp(arg), var, 2 * np.pi * var, n)
     assert np.array_equal(grad, _numpy_pair_gradient(x, pairs, var, n))
+
+
+def _slot_assignment_cost(cost, quota):
+    """The reference: the n x n assignment to slots, quota[a] of them per group (scipy)."""
+    slot_group = np.repeat(np.arange(len(quota)), quota)
+    slots, robots = linear_sum_assignment(cost[:, slot_group].T)
+    return cost[robots, slot_group[slots]].sum(), slot_group[slots][np.argsort(robots)]
+
+
+@pytest.mark.parametrize("ties", [False, True])
+def test_quota_assignment_is_the_least_cost_split(ties):
+    rng = np.random.default_rng(7)
+    for _ in range(150):
+        n, k = int(rng.integers(1, 50)), int(rng.integers(1, 9))
+        cost = rng.normal(size=(n, k)) ** 2 * rng.uniform(0.1, 10)
+        if ties:    # many equal costs: a degenerate transportation problem
+            cost = np.round(cost, 1)
+        quota = rng.multinomial(n, rng.dirichlet(np.ones(k)))
+        group = quota_assignment(cost, quota)
+        np.testing.assert_array_equal(np.bincount(group, minlength=k), quota)
+        best, _ = _slot_assignment_cost(cost, quota)
+        assert cost[np.arange(n), group].sum() == pytest.approx(best, rel=1e-12, abs=1e-12)
+
+
+def test_quota_assignment_matches_the_slot_assignment_on_travel():
+    """Squared travel of robots to the ends of several pairs (transport_targets' cost):
+    the optimum is unique, so the split is the slot assignment's robot for robot."""
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(400, 2))
+    ends = x[None] + rng.normal(size=(6, 1, 2)) * 3 + 0.3 * rng.normal(size=(6, 400, 2))
+    cost = np.sum((ends - x[None]) ** 2, axis=2).T
+    quota = rng.multinomial(400, [0.3, 0.1, 0.2, 0.05, 0.25, 0.1])
+    best, reference = _slot_assignment_cost(cost, quota)
+    np.testing.assert_array_equal(quota_assignment(cost, quota), reference)
+
+
+def test_quota_assignment_checks_the_quota():
+    with pytest.raises(ValueError, match="summing to 3"):
+        quota_assignment(np.zeros((3, 2)), [1, 1])
+    with pytest.raises(ValueError, match="non-negative"):
+        quota_assignment(np.zeros((3, 2)), [4, -1])
