@@ -142,6 +142,10 @@ class PlannerConfig:
     # speed jump, and the cap's gain at 10,000 robots is not measured against no cap
     # (docs/design-notes.md, "At most max_components components").
     max_components: int | None = None
+    # Robots no component covers (stragglers) follow the cost-to-go whose moves into a GC
+    # cost W2^2 (1 + (packing / straggler_congestion)^2), packing the robots' share of the
+    # GC's cell (macro.transport.congested_cost_to_go); 0: Q itself (no crowd term).
+    straggler_congestion: float = 0.0
     transport_radius: float | None = None  # metres; None: derived from v_max and the step
     macro_step: float | None = None        # seconds of simulated time per macro step
 
@@ -990,6 +994,7 @@ def _validate_planner(p: PlannerConfig, reader: _Reader, flags: set[str]) -> Non
     if p.max_components is not None:
         check("max_components", p.max_components >= 1, ">= 1")
     check("packing_fraction", 0 <= p.packing_fraction <= 1, "in [0, 1]")
+    check("straggler_congestion", 0 <= p.straggler_congestion <= 1, "in [0, 1]")
     check("risk_weight_power", p.risk_weight_power > 0, "> 0")
     if p.gc_clearance is not None:
         check("gc_clearance", p.gc_clearance >= 0, ">= 0")

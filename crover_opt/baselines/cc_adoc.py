@@ -35,12 +35,11 @@ import time
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import dijkstra
 from scipy.special import ndtr
 
 from ..macro.planner import MacroPlanner
 from ..macro.problem import MacroPlan, build_macro_problem
-from ..macro.transport import source_edges
+from ..macro.transport import cost_to_go
 from ..risk import risk_components
 
 __all__ = ["CCADOCPlanner", "OCCUPANCY_PENALTY", "gc_occupancy", "value_functional"]
@@ -76,20 +75,7 @@ def value_functional(graph, node_cost) -> np.ndarray:
     With ``node_cost = 0`` it is the transport graph's terminal cost Q; the last hop into a
     target component is priced as :func:`~crover_opt.macro.transport.source_edges` links it.
     """
-    g, t = graph.gcs.size, graph.target.n_components
-    rows = np.repeat(np.arange(g), np.diff(graph.indptr))
-    cols = graph.indices
-    moving = rows != cols
-    t_indptr, t_cols, t_cost = source_edges(graph, graph.target)
-    t_rows = np.repeat(np.arange(t), np.diff(t_indptr))
-    src = np.concatenate([rows[moving], t_cols])
-    dst = np.concatenate([cols[moving], g + t_rows])
-    w = np.concatenate([graph.edge_cost[moving] + node_cost[cols[moving]], t_cost])
-    # A zero weight would read as "no edge" in the sparse matrix.
-    adj = sp.coo_matrix((np.maximum(w, 1e-12), (src, dst)), shape=(g + t, g + t)).tocsr()
-    value = dijkstra(adj.T.tocsr(), directed=True, indices=np.arange(g, g + t))[:, :g].T
-    value[~np.isfinite(graph.terminal_cost)] = np.inf
-    return value
+    return cost_to_go(graph, node_cost=node_cost)
 
 
 class CCADOCPlanner(MacroPlanner):

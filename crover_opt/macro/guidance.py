@@ -24,7 +24,7 @@ from ..guidance import GuidedStep
 from ..micro.apf import APFConfig, apf_waypoints, transport_targets
 from .estimation import initial_gmm
 from .planner import MacroPlanner
-from .transport import straggler_paths
+from .transport import congested_cost_to_go, straggler_paths
 
 __all__ = ["GuidanceConfig", "GMMGuidance", "apf_config_for", "first_transport",
            "crover_guidance", "kappa0_guidance"]
@@ -128,7 +128,11 @@ class GMMGuidance:
         stray = state.mahalanobis(p_now).min(axis=1) > cfg.straggler_mahalanobis
         if np.any(stray):
             budget = STRAGGLER_SPEED_SHARE * model.v_max * steps * model.dt
-            carrier[:, stray] = straggler_paths(p_now[stray], planner.graph, budget, n_apf)
+            peak = planner.settings.straggler_congestion
+            to_go = None if peak <= 0 else congested_cost_to_go(
+                p_now, planner.graph, model.radius, planner.settings.grid_spacing, peak)
+            carrier[:, stray] = straggler_paths(p_now[stray], planner.graph, budget, n_apf,
+                                                to_go=to_go)
         waypoints = apf_waypoints(p_now, mixtures, model.radius, self.obstacles, self.apf,
                                   carrier=carrier)
         t_waypoints = time.perf_counter() - t0

@@ -30,6 +30,9 @@ __all__ = [
     "segments_clear",
     "build_transport_graph",
     "source_edges",
+    "cost_to_go",
+    "gc_packing",
+    "congested_cost_to_go",
     "straggler_paths",
 ]
 
@@ -214,7 +217,60 @@ def source_edges(graph: TransportGraph, source: GaussianMixture
     return np.cumsum(indptr), cols, cost
 
 
-def straggler_paths(points, graph, budget: float, n_steps: int) -> np.ndarray:
+def cost_to_go(graph: TransportGraph, *, node_cost=None, node_factor=None) -> np.ndarray:
+    """Cost-to-go ``(G, N_target)`` from every GC to every target component of moves priced
+    ``W2^2 * node_factor[b] + node_cost[b]`` into GC ``b`` (Dijkstra over the reversed
+    graph; the last hop into a target component as :func:`source_edges` links it); ``inf``
+    where the transport graph's terminal cost is.  With neither it is that terminal cost Q.
+    """
+    g, t = graph.gcs.size, graph.target.n_components
+    rows = np.repeat(np.arange(g), np.diff(graph.indptr))
+    cols = graph.indices
+    moving = rows != cols
+    t_indptr, t_cols, t_cost = source_edges(graph, graph.target)
+    t_rows = np.repeat(np.arange(t), np.diff(t_indptr))
+    w = graph.edge_cost[moving]
+    if node_factor is not None:
+        w = w * np.asarray(node_factor, dtype=float)[cols[moving]]
+    if node_cost is not None:
+        w = w + np.asarray(node_cost, dtype=float)[cols[moving]]
+    src = np.concatenate([rows[moving], t_cols])
+    dst = np.concatenate([cols[moving], g + t_rows])
+    # A zero weight would read as "no edge" in the sparse matrix.
+    adj = sp.coo_matrix((np.maximum(np.concatenate([w, t_cost]), 1e-12), (src, dst)),
+                        shape=(g + t, g + t)).tocsr()
+    value = dijkstra(adj.T.tocsr(), directed=True, indices=np.arange(g, g + t))[:, :g].T
+    value[~np.isfinite(graph.terminal_cost)] = np.inf
+    return value
+
+
+def gc_packing(points, graph: TransportGraph, robot_radius: float,
+               grid_spacing: float) -> np.ndarray:
+    """Packing fraction of the robots in each GC's cell ``(G,)``: the robots whose nearest
+    GC mean it is, times a robot's footprint ``pi r^2``, over the cell's area ``s^2``."""
+    nearest = cKDTree(graph.gcs.means).query(np.atleast_2d(points))[1]
+    count = np.bincount(nearest, minlength=graph.gcs.size)
+    return count * np.pi * robot_radius ** 2 / grid_spacing ** 2
+
+
+def congested_cost_to_go(points, graph: TransportGraph, robot_radius: float,
+                         grid_spacing: float, peak_packing: float) -> np.ndarray:
+    """The stragglers' cost-to-go ``(G,)`` around crowds: a move into GC ``b`` costs
+    ``W2^2 (1 + (packing_b / peak_packing)^2)`` (:func:`gc_packing` of the robots now).
+
+    A crowd's flow (robots per metre and second) peaks at a packing fraction and falls
+    beyond it (``scripts/fundamental_diagram.py``: 0.10-0.13 on scenario1, 0.19 robots/(m s)
+    at 0.4-0.5 against 1.31 at the peak).  A straggler sent along its shortest path joins
+    the queue of a jammed passage and lengthens it; priced this way, it takes a free
+    passage when one is not much longer.  Empty cells cost ``W2^2`` as in Q.
+    """
+    packing = gc_packing(points, graph, robot_radius, grid_spacing)
+    factor = 1.0 + (packing / peak_packing) ** 2
+    return cost_to_go(graph, node_factor=factor).min(axis=1)
+
+
+def straggler_paths(points, graph, budget: float, n_steps: int, *,
+                    to_go=None) -> np.ndarray:
     """Paths along the transport graph toward the target for robots far from the swarm.
 
     A robot that no component of the swarm's mixture accounts for (a straggler) is planned
@@ -225,6 +281,9 @@ def straggler_paths(points, graph, budget: float, n_steps: int) -> np.ndarray:
     offset from its GC's mean is kept, so that the stragglers of one GC do not all aim at
     one point.  The graph's edges are collision-free segments, so the robot is led around
     obstacles that the straight pull of the APF would push it against.
+
+    ``to_go`` ``(G,)`` replaces the cost-to-go ``min_n Q(., n)`` (e.g.
+    :func:`congested_cost_to_go`; its hop costs stay ``W2^2``).
 
     Returns the paths sampled at ``n_steps + 1`` evenly spaced arc lengths,
     ``(n_steps + 1, n, 2)``.
@@ -237,7 +296,7 @@ def straggler_paths(points, graph, budget: float, n_steps: int) -> np.ndarray:
     ranked = np.argsort(-dens, axis=1, kind="stable")[:, :16]
     seen = segments_clear(np.repeat(p, ranked.shape[1], axis=0),
                           gcs.means[ranked.ravel()], graph.obstacles).reshape(ranked.shape)
-    to_go = graph.terminal_cost.min(axis=1)
+    to_go = graph.terminal_cost.min(axis=1) if to_go is None else np.asarray(to_go)
     # Of those within a transport radius, the one of least cost-to-go: a straggler's first
     # GC never lies behind it, so its path makes progress from one macro step to the next.
     near = np.linalg.norm(gcs.means[ranked] - p[:, None, :], axis=2) <= graph.radius

@@ -17,7 +17,14 @@ from crover_opt.macro.estimation import est_gmm, initial_gmm, outlier_threshold
 from crover_opt.macro.flow import flow_paths
 from crover_opt.macro.optigmm import kkt_residual, solve_optigmm
 from crover_opt.macro.problem import build_macro_problem, stay_flows
-from crover_opt.macro.transport import build_transport_graph, segments_clear
+from crover_opt.macro.transport import (
+    build_transport_graph,
+    congested_cost_to_go,
+    cost_to_go,
+    gc_packing,
+    segments_clear,
+    straggler_paths,
+)
 from crover_opt.scenario import load_scenario
 
 
@@ -131,11 +138,12 @@ def scenario2_graph():
     return s, build_transport_graph(gcs, s.swarm.target, 15.0, s.convex_obstacles)
 
 
-def dijkstra_reference(n_nodes, edges, source):
+def dijkstra_reference(n_nodes, edges, source, *, directed=False):
     adj = [[] for _ in range(n_nodes)]
     for a, b, w in edges:
         adj[a].append((b, w))
-        adj[b].append((a, w))
+        if not directed:
+            adj[b].append((a, w))
     dist = [np.inf] * n_nodes
     dist[source] = 0.0
     heap = [(0.0, source)]
@@ -180,6 +188,68 @@ def test_terminal_cost_against_a_python_dijkstra(scenario2_graph):
                  if segments_clear(target.means[n:n + 1], gcs.means[m:m + 1], graph.obstacles)[0]]
         dist = dijkstra_reference(g + target.n_components, edges + links, g + n)
         np.testing.assert_allclose(graph.terminal_cost[:, n], dist[:g], rtol=1e-10)
+
+
+def test_congested_cost_to_go_against_a_python_dijkstra(scenario2_graph):
+    """Moves into GC b priced W2^2 (1 + (packing_b / peak)^2), packing from the robots'
+    nearest GC means: the same Dijkstra as above on the re-priced edges."""
+    _, graph = scenario2_graph
+    gcs, target = graph.gcs, graph.target
+    g = gcs.size
+    rng = np.random.default_rng(4)
+    crowd = gcs.means[rng.integers(0, g, size=5)]
+    points = np.concatenate([c + rng.normal(scale=2.0, size=(300, 2)) for c in crowd])
+    radius, spacing, peak = 0.5, 10.0, 0.13
+    packing = gc_packing(points, graph, radius, spacing)
+    nearest = np.argmin(np.linalg.norm(points[:, None] - gcs.means[None], axis=2), axis=1)
+    np.testing.assert_allclose(packing, np.bincount(nearest, minlength=g) * np.pi * 0.25 / 100)
+    assert packing.max() > peak          # a crowd the price notices
+    factor = 1 + (packing / peak) ** 2
+    rows = np.repeat(np.arange(g), graph.degree(np.arange(g)))
+    # Reversed edges (b -> a for the move a -> b): the search runs from each target.
+    edges = [(b, a, max(w * factor[b], 1e-12)) for a, b, w in
+             zip(rows, graph.indices, graph.edge_cost, strict=True) if a != b]
+    t_cost = w2_squared_pairwise(target.means, target.covariances, gcs.means, gcs.covariances)
+    near = np.linalg.norm(target.means[:, None] - gcs.means[None], axis=2) <= 15.0
+    reference = []
+    for n in range(target.n_components):
+        links = [(g + n, m, t_cost[n, m]) for m in np.nonzero(near[n])[0]
+                 if segments_clear(target.means[n:n + 1], gcs.means[m:m + 1], graph.obstacles)[0]]
+        reference.append(dijkstra_reference(g + target.n_components, edges + links, g + n,
+                                            directed=True)[:g])
+    reference = np.min(reference, axis=0)
+    got = congested_cost_to_go(points, graph, radius, spacing, peak)
+    finite = np.isfinite(graph.terminal_cost).all(axis=1)
+    np.testing.assert_allclose(got[finite], reference[finite], rtol=1e-10)
+    # No crowd: the transport graph's own terminal cost.
+    np.testing.assert_allclose(cost_to_go(graph), graph.terminal_cost, rtol=1e-12)
+    assert np.all(got[finite] >= graph.terminal_cost.min(axis=1)[finite] - 1e-9)
+
+
+def test_stragglers_go_round_a_crowd(scenario2_graph):
+    """A straggler whose shortest path crosses a packed GC takes another when it costs
+    less than the crowd's price, and keeps its path when there is no crowd."""
+    _, graph = scenario2_graph
+    start = graph.gcs.means[np.argmax(graph.terminal_cost.min(axis=1) *
+                                      np.isfinite(graph.terminal_cost).all(axis=1))]
+    plain = straggler_paths(start[None], graph, 60.0, 12)[:, 0]
+    # Pack the GCs the plain path visits (but its first): 640 robots of radius 0.5 m in a
+    # 10 m cell, a packing of 5 (a price of 1500 W2^2 per move).
+    visited = np.unique(_nearest_gc(graph.gcs.means, plain[3:]))
+    crowd = np.repeat(graph.gcs.means[visited], 640, axis=0)
+    to_go = congested_cost_to_go(crowd, graph, 0.5, 10.0, 0.13)
+    detour = straggler_paths(start[None], graph, 60.0, 12, to_go=to_go)[:, 0]
+    in_crowd = [np.isin(_nearest_gc(graph.gcs.means, path[3:]), visited).sum()
+                for path in (plain, detour)]
+    assert in_crowd[1] < in_crowd[0]
+    idle = congested_cost_to_go(np.empty((0, 2)), graph, 0.5, 10.0, 0.13)
+    np.testing.assert_allclose(straggler_paths(start[None], graph, 60.0, 12, to_go=idle)[:, 0],
+                               plain)
+
+
+def _nearest_gc(means, points):
+    """The GC of nearest mean of each point."""
+    return np.argmin(np.linalg.norm(points[:, None] - means[None], axis=2), axis=1)
 
 
 # ------------------------------------------------------------------------------ flow paths
