@@ -4,7 +4,8 @@ Per macro step k (the loop of :mod:`crover_opt.sim.loop` calls these):
 
 * ``step``: OptiGMM on (P) at p_k gives pi*_k and p*_{k+1} (line 4); the GMMs interpolated
   between p_k and p*_{k+1} along pi*_k (line 5); APF waypoints through them, eq. (11)
-  (line 6).  Robots that no component of p_k accounts for (stragglers) follow their
+  (line 6).  Robots that no component of p_k accounts for (stragglers), and robots whose
+  straight transport to their end point crosses an obstacle (``blocked``), follow their
   shortest path in the transport graph (:func:`crover_opt.macro.transport.straggler_paths`).
 * ``observe``: p_{k+1} = EstGMM(x(k + 1), p*_{k+1}, C) (line 10).
 
@@ -24,7 +25,7 @@ from ..guidance import GuidedStep
 from ..micro.apf import APFConfig, apf_waypoints, transport_targets
 from .estimation import initial_gmm
 from .planner import MacroPlanner
-from .transport import congested_cost_to_go, straggler_paths
+from .transport import congested_cost_to_go, segments_clear, straggler_paths
 
 __all__ = ["GuidanceConfig", "GMMGuidance", "apf_config_for", "first_transport",
            "crover_guidance", "kappa0_guidance"]
@@ -41,11 +42,13 @@ class GuidanceConfig:
     apf_period : macro-step seconds per APF iteration of eq. (11)
     straggler_mahalanobis : robots farther than this from every component of p_k follow
         the transport graph on their own
+    route_blocked : robots whose straight transport crosses an obstacle follow it too
     apf : potential-field settings; None: :func:`apf_config_for` the map and robot
     """
 
     apf_period: float = 0.5
     straggler_mahalanobis: float = 3.0
+    route_blocked: bool = True
     apf: APFConfig | None = None
 
 
@@ -126,6 +129,15 @@ class GMMGuidance:
         t_frac = np.linspace(0.0, 1.0, n_apf + 1)[:, None, None]
         carrier = p_now[None] + t_frac * (ends - p_now)[None]
         stray = state.mahalanobis(p_now).min(axis=1) > cfg.straggler_mahalanobis
+        # A component's affine transport map carries all its robots the same way: those
+        # beside a wall the move passes around would be pressed into it (scenario1, 10,000
+        # robots: the last 1093 packed at 0.51 against one obstacle's face). They are led
+        # around it along the graph as the stragglers are.
+        blocked = np.zeros_like(stray)
+        if cfg.route_blocked:
+            blocked[~stray] = ~segments_clear(p_now[~stray], ends[~stray],
+                                              planner.graph.obstacles)
+        stray |= blocked
         if np.any(stray):
             budget = STRAGGLER_SPEED_SHARE * model.v_max * steps * model.dt
             peak = planner.settings.straggler_congestion
@@ -138,7 +150,7 @@ class GMMGuidance:
         t_waypoints = time.perf_counter() - t0
         record = {"macro_step": macro_step, "state": state.to_dict(),
                   "planned": planned.to_dict(),
-                  "stragglers": int(stray.sum()),
+                  "stragglers": int(stray.sum()), "blocked": int(blocked.sum()),
                   "binding_cvar_rows": result.binding_rows,
                   "optigmm": {"status": result.status, "iterations": result.iterations,
                               "objective": result.objective,

@@ -72,6 +72,8 @@ INVALID = {
                            "obstacles[0].vertices", "numbers"),
     "bad alpha": (edited(planner__alpha=0.0), "planner.alpha", "in (0, 1]"),
     "bad horizon": (edited(planner__horizon=0), "planner.horizon", ">= 1"),
+    "bad crowd price": (edited(planner__straggler_congestion=-0.1),
+                        "planner.straggler_congestion", "in [0, 1]"),
     "no components": (edited(planner__max_components=0), "planner.max_components", ">= 1"),
     "fractional components": (edited(planner__max_components=2.5), "planner.max_components",
                               "integer"),
