@@ -1,0 +1,83 @@
+"""C-ROVER's guidance step (macro.guidance): which robots are led along the graph."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from crover_opt.macro.guidance import (
+    STRAGGLER_SPEED_SHARE,
+    GMMGuidance,
+    GuidanceConfig,
+    apf_config_for,
+    first_transport,
+)
+from crover_opt.macro.planner import MacroPlanner
+from crover_opt.macro.transport import segments_clear, straggler_paths
+from crover_opt.micro.apf import transport_targets
+from crover_opt.micro.models import model_for_robot
+from crover_opt.scenario import load_scenario
+
+
+def _legs_crossing(waypoints, obstacles) -> np.ndarray:
+    """Whether any leg of each robot's waypoint polyline crosses an obstacle."""
+    crossing = np.zeros(waypoints.shape[1], dtype=bool)
+    for a, b in zip(waypoints[:-1], waypoints[1:], strict=True):
+        crossing |= ~segments_clear(a, b, obstacles)
+    return crossing
+
+
+@pytest.fixture(scope="module")
+def blocked_step():
+    """scenario1, 1000 robots, the macro steps open loop (each step's positions the last
+    waypoints), with the APF switched off (waypoints = carrier), up to the first step at
+    which some robot's straight transport crosses an obstacle."""
+    sc = load_scenario("scenario1", robots=1000)
+    model = model_for_robot(sc.swarm.robot, dt=sc.controller.dt)
+    apf = dataclasses.replace(apf_config_for(sc.planner.grid_spacing, model.radius),
+                              step=0.0, repulsion=0.0, obstacle_repulsion=0.0)
+    guidance = GMMGuidance(MacroPlanner(sc), model, GuidanceConfig(apf=apf))
+    p = sc.start_positions[:, :2].copy()
+    guidance.start(p)
+    for k in range(6):
+        state = guidance.state
+        step = guidance.step(p, k)
+        if step.record["blocked"]:
+            return guidance, state, p, step
+        p = step.waypoints[-1]
+        guidance.observe(p)
+    pytest.fail("no robot's transport crossed an obstacle in 6 macro steps")
+
+
+def test_robots_whose_transport_crosses_an_obstacle_are_routed(blocked_step):
+    guidance, state, p, step = blocked_step
+    planner = guidance.planner
+    obstacles = planner.graph.obstacles
+    problem, result = planner.plan(state)
+    coupling, planned = first_transport(problem, result)
+    ends = transport_targets(p, state, planned, coupling)
+    stray = state.mahalanobis(p).min(axis=1) > guidance.config.straggler_mahalanobis
+    blocked = ~stray & ~segments_clear(p, ends, obstacles)
+    assert step.record["blocked"] == blocked.sum() > 0
+    assert step.record["stragglers"] == (stray | blocked).sum()
+    # Their waypoints are the graph's paths, not the straight transport.
+    model = guidance.model
+    steps = step.steps
+    n_apf = len(step.waypoints) - 1
+    budget = STRAGGLER_SPEED_SHARE * model.v_max * steps * model.dt
+    routed = straggler_paths(p[stray | blocked], planner.graph, budget, n_apf)
+    np.testing.assert_allclose(step.waypoints[:, stray | blocked], routed, atol=1e-9)
+    # Every straight transport crosses; of the graph's paths, fewer do.
+    assert _legs_crossing(step.waypoints[:, blocked], obstacles).sum() < blocked.sum()
+
+
+def test_routing_can_be_switched_off(blocked_step):
+    guidance, state, p, _ = blocked_step
+    plain = dataclasses.replace(guidance.config, route_blocked=False)
+    other = GMMGuidance(guidance.planner, guidance.model, plain)
+    other.state = state
+    step = other.step(p, 0)
+    assert step.record["blocked"] == 0
+    assert step.record["stragglers"] == (state.mahalanobis(p).min(axis=1) > 3.0).sum()
