@@ -144,8 +144,10 @@ class PlannerConfig:
     max_components: int | None = None
     # Robots no component covers (stragglers) follow the cost-to-go whose moves into a GC
     # cost W2^2 (1 + (packing / straggler_congestion)^2), packing the robots' share of the
-    # GC's cell (macro.transport.congested_cost_to_go); 0: Q itself (no crowd term).
-    straggler_congestion: float = 0.0
+    # GC's cell (macro.transport.congested_cost_to_go); 0: Q itself (no crowd term).  0.13
+    # is where the crowd's flow peaks (docs/fundamental_diagram.png), not tuned: of 0, 0.13
+    # and 0.26 it arrived soonest at 1000 robots on both maps (results/straggler_congestion).
+    straggler_congestion: float = 0.13
     transport_radius: float | None = None  # metres; None: derived from v_max and the step
     macro_step: float | None = None        # seconds of simulated time per macro step
 
