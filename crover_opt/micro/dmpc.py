@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .models import RobotModel
+from .models import CASADI_LOCK, RobotModel
 
 __all__ = ["DMPCConfig", "DMPCSolution", "ExactDMPC"]
 
@@ -80,6 +80,10 @@ class ExactDMPC:
     """The nonlinear DMPC of one robot, compiled once, warm-started between steps."""
 
     def __init__(self, model: RobotModel, config: DMPCConfig | None = None) -> None:
+        with CASADI_LOCK:       # CasADi's construction is not thread-safe (models.py)
+            self._build(model, config)
+
+    def _build(self, model: RobotModel, config: DMPCConfig | None) -> None:
         import casadi as ca
 
         cfg = config or DMPCConfig()
@@ -235,17 +239,18 @@ class ExactDMPC:
             gx = np.c_[x0[:, None], self._guess_x[:, 2:], self._guess_x[:, -1:]]
             gu = np.c_[self._guess_u[:, 1:], self._guess_u[:, -1:]]
         args = (x0, ref, self._u_prev, on, ob, pn, pb, gx, gu)
-        xs, us, slack = self._fn(*args)
-        success = bool(self._fn.stats().get("success", False))
-        fallback = False
-        if not success and self.hessian != "exact":
-            # The Gauss-Newton steps did not converge (large tracking residuals make the
-            # dropped curvature matter): the exact Hessian answers instead, counted.
-            if self._fn_exact is None:
-                self._fn_exact = self._compiled(self._opti, self._signature, "exact")
-            xs, us, slack = self._fn_exact(*args)
-            success = bool(self._fn_exact.stats().get("success", False))
-            fallback = True
+        with CASADI_LOCK:   # a call from Python makes CasADi matrices (not thread-safe)
+            xs, us, slack = self._fn(*args)
+            success = bool(self._fn.stats().get("success", False))
+            fallback = False
+            if not success and self.hessian != "exact":
+                # The Gauss-Newton steps did not converge (large tracking residuals make the
+                # dropped curvature matter): the exact Hessian answers instead, counted.
+                if self._fn_exact is None:
+                    self._fn_exact = self._compiled(self._opti, self._signature, "exact")
+                xs, us, slack = self._fn_exact(*args)
+                success = bool(self._fn_exact.stats().get("success", False))
+                fallback = True
         xs, us = np.asarray(xs), np.asarray(us)
         if not np.all(np.isfinite(us)):
             # A failed solve: brake (hold position) and forget the guess.

@@ -34,7 +34,7 @@ from numba.extending import intrinsic
 
 from .active_set import OPTIMAL, admm_qps, serial_blas, solve_qps
 from .dmpc import DMPCConfig
-from .models import RobotModel, unicycle_rollout
+from .models import CASADI_LOCK, RobotModel, unicycle_rollout
 
 __all__ = ["FastDMPC", "FastDMPCSolution", "SLACK_CURVATURE"]
 
@@ -125,10 +125,11 @@ class FastDMPC:
         state_sens = np.empty((r, n, nx, nb))
         step, jac = self._mapped(r)
         for k in range(n):
-            a, b = jac(xs[:, k].T, u[:, k].T)
-            a = np.asarray(a).reshape(nx, r, nx).transpose(1, 0, 2)
-            b = np.asarray(b).reshape(nx, r, nu).transpose(1, 0, 2)
-            xs[:, k + 1] = np.asarray(step(xs[:, k].T, u[:, k].T)).T
+            with CASADI_LOCK:   # calls from Python make CasADi matrices (models.py)
+                a, b = jac(xs[:, k].T, u[:, k].T)
+                a = np.asarray(a).reshape(nx, r, nx).transpose(1, 0, 2)
+                b = np.asarray(b).reshape(nx, r, nu).transpose(1, 0, 2)
+                xs[:, k + 1] = np.asarray(step(xs[:, k].T, u[:, k].T)).T
             sens = a @ sens
             col = self._block_of_step[k] * nu
             sens[:, :, col:col + nu] += b
@@ -139,7 +140,8 @@ class FastDMPC:
         """The model's step and Jacobians mapped over ``r`` robots (built once per size)."""
         cache = self.__dict__.setdefault("_maps", {})
         if r not in cache:
-            cache[r] = (self.model.step.map(r), self.model.step_jacobians.map(r))
+            with CASADI_LOCK:
+                cache[r] = (self.model.step.map(r), self.model.step_jacobians.map(r))
         return cache[r]
 
     def solve(self, states, references, *, orca=None, obstacles=None) -> FastDMPCSolution:

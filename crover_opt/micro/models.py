@@ -15,6 +15,7 @@ linearised QP of the DMPC).  The planar position is always ``x[0:2]``.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numba
@@ -223,8 +224,18 @@ class RobotModel:
         """States after each input of ``inputs`` (``(T, n_u)``), ``(T + 1, n_x)``."""
         xs = [np.asarray(x0, dtype=float)]
         for u in np.atleast_2d(inputs):
-            xs.append(np.asarray(self.step(xs[-1], u)).ravel())
+            with CASADI_LOCK:
+                xs.append(np.asarray(self.step(xs[-1], u)).ravel())
         return np.array(xs)
+
+
+# CasADi's symbolic layer and its matrices are not thread-safe (casadi/casadi#1355, #3518):
+# two runs of one process (a Dask worker with two threads, or a sweep's in-process cluster)
+# that built their NLPs at once crashed in ``Opti.to_function`` (a segmentation fault, make
+# test at 861f77d). Every construction of CasADi expressions and functions, and every call
+# from Python (which turns numpy arrays into CasADi matrices), holds this lock; uncontended
+# (one run per process, the sweeps' default) it costs a lock's acquire.
+CASADI_LOCK = threading.RLock()
 
 
 def _discretise(x, u, xdot, dt: float, substeps: int):
@@ -424,5 +435,6 @@ def model_for_robot(robot, dt: float = 0.1) -> RobotModel:
     """The model of a :class:`~crover_opt.scenario.RobotSpec` (a ``models/robots`` file)."""
     params = {k: v for k, v in robot.params.items() if k not in _SKIP}
     extra = {k: v for k, v in robot.params.items() if k in _SKIP}
-    return _BUILDERS[robot.model](radius=robot.radius, v_max=robot.v_max, dt=dt, **params,
-                                  **extra)
+    with CASADI_LOCK:
+        return _BUILDERS[robot.model](radius=robot.radius, v_max=robot.v_max, dt=dt,
+                                      **params, **extra)

@@ -38,7 +38,7 @@ import numpy as np
 from ..macro.guidance import GuidanceConfig, crover_guidance
 from ..micro.controller import ControlConfig, SwarmController
 from ..micro.dmpc import DMPCConfig
-from ..micro.models import model_for_robot
+from ..micro.models import CASADI_LOCK, model_for_robot
 from ..micro.warmup import warm_up
 from ..provenance import provenance
 from .metrics import arrived, run_metrics
@@ -203,8 +203,9 @@ class SimulatedSwarm:
         heading0 = _initial_headings(start, target)
         self.states = np.array([model.initial_state(p, h)
                                 for p, h in zip(start, heading0, strict=True)])
-        self._step_all = (model.step.map(n, "thread", MOTION_THREADS)
-                          if n >= THREADED_MOTION_ROBOTS else model.step.map(n))
+        with CASADI_LOCK:
+            self._step_all = (model.step.map(n, "thread", MOTION_THREADS)
+                              if n >= THREADED_MOTION_ROBOTS else model.step.map(n))
         self.velocity = np.zeros((n, 2))
         self.positions = [self.states[:, :2].copy()]
         self.headings = [model.heading(self.states)]
@@ -233,7 +234,8 @@ class SimulatedSwarm:
 
     def advance(self, u: np.ndarray) -> None:
         """One controller step of the exact model for every robot."""
-        new_states = np.asarray(self._step_all(self.states.T, u.T)).T
+        with CASADI_LOCK:     # the call makes CasADi matrices (not thread-safe)
+            new_states = np.asarray(self._step_all(self.states.T, u.T)).T
         new_states[self.stuck] = self.states[self.stuck]
         self.velocity = (new_states[:, :2] - self.states[:, :2]) / self.model.dt
         self.states = new_states

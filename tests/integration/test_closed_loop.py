@@ -147,7 +147,10 @@ def test_injected_solver_failures_are_counted_and_recovered(tiny_path):
 
 def test_wall_time_bound_writes_a_partial_run(tiny_path, tmp_path):
     scenario = load_scenario(tiny_path)
-    run = run_closed_loop(scenario, LoopConfig(max_wall_time=1.0))
+    # A bound no run meets (its first macro step's planning alone takes longer): with 1 s
+    # the tiny swarm arrived first on an idle machine at 861f77d, so the test depended on
+    # the machine's speed.
+    run = run_closed_loop(scenario, LoopConfig(max_wall_time=1e-3))
     assert run.metrics["stopped"] == "max_wall_time" and not run.metrics["success"]
     assert len(run.positions) >= 2
 
