@@ -148,12 +148,6 @@ class PlannerConfig:
     # is where the crowd's flow peaks (docs/fundamental_diagram.png), not tuned: of 0, 0.13
     # and 0.26 it arrived soonest at 1000 robots on both maps (results/straggler_congestion).
     straggler_congestion: float = 0.13
-    # Robots within this many Mahalanobis units outside the target's arrival region whose
-    # end point lies outside it too have the end point moved inside, to the depth
-    # macro.guidance.ARRIVAL_DEPTH (macro.guidance.into_target_area): the planned mixture
-    # meets the target only in W2, and its GCs' tails beyond the reach hold robots that no
-    # transport moves (docs/design-notes.md, "Into the target area"); 0: off.
-    arrival_band: float = 1.0
     transport_radius: float | None = None  # metres; None: derived from v_max and the step
     macro_step: float | None = None        # seconds of simulated time per macro step
 
@@ -1003,8 +997,6 @@ def _validate_planner(p: PlannerConfig, reader: _Reader, flags: set[str]) -> Non
         check("max_components", p.max_components >= 1, ">= 1")
     check("packing_fraction", 0 <= p.packing_fraction <= 1, "in [0, 1]")
     check("straggler_congestion", 0 <= p.straggler_congestion <= 1, "in [0, 1]")
-    check("arrival_band", 0 <= p.arrival_band and math.isfinite(p.arrival_band),
-          "finite and >= 0")
     check("risk_weight_power", p.risk_weight_power > 0, "> 0")
     if p.gc_clearance is not None:
         check("gc_clearance", p.gc_clearance >= 0, ">= 0")

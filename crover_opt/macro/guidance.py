@@ -27,16 +27,12 @@ from .estimation import initial_gmm
 from .planner import MacroPlanner
 from .transport import congested_cost_to_go, segments_clear, straggler_paths
 
-__all__ = ["ARRIVAL_DEPTH", "GuidanceConfig", "GMMGuidance", "apf_config_for",
-           "first_transport", "crover_guidance", "into_target_area", "kappa0_guidance"]
+__all__ = ["GuidanceConfig", "GMMGuidance", "apf_config_for", "first_transport",
+           "crover_guidance", "kappa0_guidance"]
 
 # Share of the top speed a straggler's graph path is laid out for (the DMPC needs a little
 # slack to catch up after turning).
 STRAGGLER_SPEED_SHARE = 0.9
-# How deep inside the target's arrival region (Mahalanobis units below the reach) the end
-# points of robots at its rim are put (``into_target_area``): half a standard deviation,
-# so that a robot pressed back a little by its neighbours still counts as arrived.
-ARRIVAL_DEPTH = 0.5
 
 
 @dataclass(frozen=True)
@@ -61,37 +57,6 @@ def apf_config_for(grid_spacing: float, radius: float) -> APFConfig:
     (its radius)."""
     return APFConfig(bandwidth=max(0.1 * grid_spacing, 2 * radius),
                      influence=2 * radius, max_step=0.05 * grid_spacing)
-
-
-def into_target_area(positions, ends, target: GaussianMixture, reach: float, band: float,
-                     depth: float = ARRIVAL_DEPTH) -> tuple[np.ndarray, np.ndarray]:
-    """End points of the robots at the target area's rim moved into it.
-
-    The planned mixture matches the target only in W2 (9a): its GCs near the target's
-    boundary spread robots up to two standard deviations around their means
-    (``transport_targets``), and those beyond the arrival region (Mahalanobis ``reach`` of
-    every target component, INTERFACE.md section 3) are carried nowhere once the plan
-    stands still.  A robot within ``band`` Mahalanobis units outside the region whose end
-    point lies outside it too gets the end point on the ray from the nearest (Mahalanobis)
-    target component's mean through it, at Mahalanobis ``reach - depth`` of that
-    component.  Returns ``(ends, pulled)``: the new end points (a copy) and the mask of the
-    robots whose end point moved.
-    """
-    p = np.atleast_2d(np.asarray(positions, dtype=float))
-    ends = np.array(ends, dtype=float)
-    pulled = np.zeros(len(p), dtype=bool)
-    if band <= 0 or len(p) == 0:
-        return ends, pulled
-    here = target.mahalanobis(p).min(axis=1)
-    there = target.mahalanobis(ends)
-    nearest = np.argmin(there, axis=1)
-    far = there[np.arange(len(ends)), nearest]
-    pulled = (far > reach) & (here > reach) & (here <= reach + band)
-    if np.any(pulled):
-        mean = target.means[nearest[pulled]]
-        scale = (reach - depth) / far[pulled]
-        ends[pulled] = mean + (ends[pulled] - mean) * scale[:, None]
-    return ends, pulled
 
 
 def first_transport(problem, result) -> tuple[np.ndarray, GaussianMixture]:
@@ -161,9 +126,6 @@ class GMMGuidance:
         mixtures = [interpolate_mixtures(state, planned, s / n_apf, plan=coupling)
                     for s in range(1, n_apf + 1)]
         ends = transport_targets(p_now, state, planned, coupling)
-        swarm = planner.swarm
-        ends, pulled = into_target_area(p_now, ends, swarm.target, swarm.reach_mahalanobis,
-                                        planner.settings.arrival_band)
         t_frac = np.linspace(0.0, 1.0, n_apf + 1)[:, None, None]
         carrier = p_now[None] + t_frac * (ends - p_now)[None]
         stray = state.mahalanobis(p_now).min(axis=1) > cfg.straggler_mahalanobis
@@ -189,7 +151,6 @@ class GMMGuidance:
         record = {"macro_step": macro_step, "state": state.to_dict(),
                   "planned": planned.to_dict(),
                   "stragglers": int(stray.sum()), "blocked": int(blocked.sum()),
-                  "pulled_into_target": int(pulled.sum()),
                   "binding_cvar_rows": result.binding_rows,
                   "optigmm": {"status": result.status, "iterations": result.iterations,
                               "objective": result.objective,

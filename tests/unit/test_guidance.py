@@ -13,7 +13,6 @@ from crover_opt.macro.guidance import (
     GuidanceConfig,
     apf_config_for,
     first_transport,
-    into_target_area,
 )
 from crover_opt.macro.planner import MacroPlanner
 from crover_opt.macro.transport import segments_clear, straggler_paths
@@ -82,62 +81,3 @@ def test_routing_can_be_switched_off(blocked_step):
     step = other.step(p, 0)
     assert step.record["blocked"] == 0
     assert step.record["stragglers"] == (state.mahalanobis(p).min(axis=1) > 3.0).sum()
-
-
-def _round_target(means, sigma=10.0):
-    from crover_opt.gmm import GaussianMixture
-
-    means = np.asarray(means, dtype=float)
-    k = len(means)
-    return GaussianMixture(np.full(k, 1 / k), means, np.tile(sigma**2 * np.eye(2), (k, 1, 1)))
-
-
-def test_rim_end_points_are_moved_into_the_target_area():
-    """Closed form on round components: a robot at Mahalanobis 3.4 whose end point is at
-    3.3 from the nearer of two components gets the end point on that component's ray, at
-    Mahalanobis reach - depth; robots inside, beyond the band, or with an end point inside
-    keep theirs."""
-    target = _round_target([[0.0, 0.0], [100.0, 0.0]])
-    reach, band, depth = 3.0, 1.0, 0.5
-    direction = np.array([0.6, 0.8])
-    positions = np.array([
-        34.0 * direction,                       # rim, end outside: moved
-        [100.0 - 34.0, 0.0],                    # rim of the second component: moved
-        25.0 * direction,                       # inside: kept
-        45.0 * direction,                       # beyond the band (4.5): kept
-        34.0 * direction,                       # rim, end inside (2.9): kept
-    ])
-    ends = np.array([33.0 * direction, [100.0 - 36.0, 5.0], 26.0 * direction,
-                     44.0 * direction, 29.0 * direction])
-    moved, pulled = into_target_area(positions, ends, target, reach, band, depth)
-    assert pulled.tolist() == [True, True, False, False, False]
-    np.testing.assert_allclose(moved[0], (reach - depth) * 10.0 * direction, atol=1e-12)
-    ray = np.array([-36.0, 5.0]) / np.hypot(36.0, 5.0)
-    np.testing.assert_allclose(moved[1], [100.0, 0.0] + (reach - depth) * 10.0 * ray,
-                               atol=1e-12)
-    np.testing.assert_array_equal(moved[2:], ends[2:])
-    maha = target.mahalanobis(moved[pulled]).min(axis=1)
-    np.testing.assert_allclose(maha, reach - depth, atol=1e-12)
-    # band 0 switches it off
-    off, none = into_target_area(positions, ends, target, reach, 0.0, depth)
-    assert not none.any()
-    np.testing.assert_array_equal(off, ends)
-
-
-def test_the_arrival_band_is_read_and_checked():
-    from crover_opt.errors import ScenarioError
-
-    assert load_scenario("scenario1").planner.arrival_band == 1.0
-    sc = load_scenario({**_scenario_dict("scenario1"), "planner": {"arrival_band": 0.0}})
-    assert sc.planner.arrival_band == 0.0
-    for bad in (-0.5, float("nan"), float("inf")):
-        with pytest.raises(ScenarioError, match="arrival_band"):
-            load_scenario({**_scenario_dict("scenario1"), "planner": {"arrival_band": bad}})
-
-
-def _scenario_dict(name):
-    import tomllib
-    from importlib import resources
-
-    path = resources.files("crover_opt") / "models" / "scenarios" / f"{name}.toml"
-    return tomllib.loads(path.read_text())
