@@ -95,11 +95,13 @@ class _Checker:
     def tp_flat(self) -> list[Claim]:
         out = []
         for scenario in COMPARISON_SCENARIOS.values():
-            per, used = {}, []
+            per, spread, used = {}, {}, []
             for n in self.p.sizes:
                 cell = self.comp(scenario, "crover", n)
                 if cell:
                     per[n] = _mean(cell, "t_p_per_macro_step_s")
+                    runs = [r.value("t_p_per_macro_step_s") for r in cell]
+                    spread[n] = f" (runs {min(runs):.3f}-{max(runs):.3f})" if len(runs) > 1 else ""
                     used += cell
             finite = {n: v for n, v in per.items() if math.isfinite(v) and v > 0}
             if len(finite) < 2:
@@ -110,7 +112,8 @@ class _Checker:
             out.append(Claim(
                 "VII-B.1", f"C-ROVER's t_p per macro step is flat in N_r ({scenario}; "
                 f"max / min over sizes <= {TP_FLAT_RATIO})", verdict,
-                "; ".join([", ".join(f"N={n}: {v:.3f} s" for n, v in per.items()) or "no runs",
+                "; ".join([", ".join(f"N={n}: {v:.3f} s{spread[n]}" for n, v in per.items())
+                           or "no runs",
                            f"max / min {_f(ratio)}"]), [r.run_id for r in used]))
         return out
 

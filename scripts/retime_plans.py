@@ -1,0 +1,160 @@
+"""Re-time OptiGMM on the swarm states a finished run recorded, alone on the machine.
+
+A run's ``plan.json`` keeps, per macro step, the mixture OptiGMM started from and the time
+the solve took inside the run (``optigmm.time_s``).  In a reproduction two runs share the
+two cores, so one macro step's time carries the other worker's load.  This script solves
+the same states again, in the same order (each solve warm-started from the previous one, as
+in the run), ``--repeats`` times with a fresh planner each time, and prints per step the
+in-run time beside the median re-timed one.  It answers whether a slow macro step is the
+problem's own cost (more components, more SCP iterations) or the machine's.
+
+    .venv/bin/python scripts/retime_plans.py results/sweep/runs/scenario1-crover-n1000 \
+        --repeats 5 [--json OUT] [--summary OUT.md]
+    .venv/bin/python scripts/retime_plans.py --load OUT --summary OUT.md   # no re-timing
+
+With ``--summary`` it writes, per scenario and swarm size, the mean over runs of OptiGMM's
+time per macro step in the run and re-timed, their max / min over sizes, the mean
+component count, and the re-timed time per SCP iteration against the component count K.
+Run it alone on the machine: its times are the point.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from crover_opt.gmm import GaussianMixture
+from crover_opt.macro.planner import MacroPlanner
+from crover_opt.scenario import load_scenario
+
+
+def recorded_states(plan: dict) -> list[GaussianMixture]:
+    """The mixture each macro step of ``plan.json`` started from."""
+    states = []
+    for step in plan["macro_steps"]:
+        s = step["state"]
+        states.append(GaussianMixture(np.asarray(s["weights"]), np.asarray(s["means"]),
+                                      np.asarray(s["covariances"])))
+    return states
+
+
+def retime(run: Path, repeats: int) -> dict:
+    metrics = json.loads((run / "metrics.json").read_text())
+    plan = json.loads((run / "plan.json").read_text())
+    scenario = load_scenario(metrics["scenario"], robots=metrics["n_robots"],
+                             seed=metrics["seed"], alpha=metrics["alpha"],
+                             kappa=metrics["kappa"])
+    states = recorded_states(plan)
+    times = np.zeros((repeats, len(states)))
+    iterations = np.zeros((repeats, len(states)), dtype=int)
+    for r in range(repeats):
+        planner = MacroPlanner(scenario)
+        for k, state in enumerate(states):
+            start = time.perf_counter()
+            _, result = planner.plan(state)
+            times[r, k] = time.perf_counter() - start
+            iterations[r, k] = result.iterations
+    steps = plan["macro_steps"]
+    return {
+        "run": run.name,
+        "commit": _commit(),
+        "n_robots": metrics["n_robots"],
+        "in_run_s": [s["optigmm"]["time_s"] for s in steps],
+        "in_run_iterations": [s["optigmm"]["iterations"] for s in steps],
+        "components": [len(s["weights"]) for s in (st["state"] for st in steps)],
+        "retimed_median_s": np.median(times, axis=0).tolist(),
+        "retimed_iterations": iterations[0].tolist(),
+    }
+
+
+def _commit() -> str:
+    import subprocess
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def summary(records: list[dict], *, repeats: int | None, command: str) -> str:
+    """Markdown: per scenario and size, in-run against re-timed OptiGMM time per step."""
+    cells: dict = {}
+    for rec in records:
+        scenario = rec["run"].split("-")[0]
+        cells.setdefault(scenario, {}).setdefault(rec["n_robots"], []).append(rec)
+    commits = sorted({r.get("commit", "not recorded") for r in records})
+    lines = [f"### OptiGMM per macro step, in the run and re-timed alone "
+             f"(`scripts/retime_plans.py`, re-timed at commit {', '.join(commits)})", "",
+             f"Made by `{command}`"
+             + (f" ({repeats} repeats per state, median)" if repeats else "") + ". "
+             "In-run: `plan.json`'s `optigmm.time_s`, two runs sharing the two cores; "
+             "re-timed: the same states solved again in order, alone. Mean over the cell's "
+             "runs of each run's mean over its macro steps. t_p in `metrics.json` adds "
+             "EstGMM's time to the in-run figure.", "",
+             "| scenario | N_r | runs | components K (mean) | in-run (ms) | re-timed (ms) |",
+             "|---|---|---|---|---|---|"]
+    ratios = []
+    for scenario, sizes in sorted(cells.items()):
+        in_run, again = {}, {}
+        for n, recs in sorted(sizes.items()):
+            in_run[n] = np.mean([np.mean(r["in_run_s"]) for r in recs])
+            again[n] = np.mean([np.mean(r["retimed_median_s"]) for r in recs])
+            k = np.mean([np.mean(r["components"]) for r in recs])
+            lines.append(f"| {scenario} | {n} | {len(recs)} | {k:.1f} | "
+                         f"{1e3 * in_run[n]:.1f} | {1e3 * again[n]:.1f} |")
+        if len(sizes) > 1:
+            ratios.append(f"{scenario}: in-run {max(in_run.values()) / min(in_run.values()):.2f}"
+                          f", re-timed {max(again.values()) / min(again.values()):.2f}")
+    lines += ["", "max / min over sizes: " + "; ".join(ratios) + ".", "",
+              "| K | macro steps | re-timed ms per SCP iteration (mean) |", "|---|---|---|"]
+    k_all = np.concatenate([r["components"] for r in records])
+    per_iter = np.concatenate([np.asarray(r["retimed_median_s"])
+                               / np.maximum(r["retimed_iterations"], 1) for r in records])
+    for k in np.unique(k_all):
+        sel = k_all == k
+        lines.append(f"| {k} | {sel.sum()} | {1e3 * per_iter[sel].mean():.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> None:
+    import sys
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="*", type=Path)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--json", type=Path, help="write the per-step records here")
+    ap.add_argument("--load", type=Path, help="read the records from here; no re-timing")
+    ap.add_argument("--summary", type=Path, help="write the markdown summary here")
+    args = ap.parse_args(argv)
+    if bool(args.load) == bool(args.runs):
+        ap.error("give run folders or --load, not both")
+    if args.load:
+        out = json.loads(args.load.read_text())
+        if args.summary:
+            args.summary.write_text(summary(out, repeats=None, command=" ".join(
+                ["scripts/retime_plans.py"] + sys.argv[1:])))
+        return
+    out = []
+    for run in args.runs:
+        rec = retime(run, args.repeats)
+        out.append(rec)
+        print(f"{rec['run']}: step  K  iters(run/again)  in-run ms  re-timed ms")
+        for k, (a, b, c, d, e) in enumerate(zip(rec["components"], rec["in_run_iterations"],
+                                                rec["retimed_iterations"], rec["in_run_s"],
+                                                rec["retimed_median_s"], strict=True)):
+            print(f"  {k:3d} {a:3d}  {b:2d}/{c:2d}  {1e3 * d:8.1f}  {1e3 * e:8.1f}")
+        print(f"  mean in-run {1e3 * statistics.mean(rec['in_run_s']):.1f} ms, re-timed "
+              f"{1e3 * statistics.mean(rec['retimed_median_s']):.1f} ms per macro step")
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1))
+    if args.summary:
+        args.summary.write_text(summary(out, repeats=args.repeats, command=" ".join(
+            ["scripts/retime_plans.py", "RUNS..."] + sys.argv[1 + len(args.runs):])))
+
+
+if __name__ == "__main__":
+    main()
