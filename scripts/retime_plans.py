@@ -4,9 +4,10 @@ A run's ``plan.json`` keeps, per macro step, the mixture OptiGMM started from an
 the solve took inside the run (``optigmm.time_s``).  In a reproduction two runs share the
 two cores, so one macro step's time carries the other worker's load.  This script solves
 the same states again, in the same order (each solve warm-started from the previous one, as
-in the run), ``--repeats`` times with a fresh planner each time, and prints per step the
-in-run time beside the median re-timed one.  It answers whether a slow macro step is the
-problem's own cost (more components, more SCP iterations) or the machine's.
+in the run), ``--repeats`` times with a fresh planner each time, in rounds over all the
+runs given, and prints per step the in-run time beside the median re-timed one.  It
+answers whether a slow macro step is the problem's own cost (more components, more SCP
+iterations) or the machine's.
 
     .venv/bin/python scripts/retime_plans.py results/sweep/runs/scenario1-crover-n1000 \
         --repeats 5 [--json OUT] [--summary OUT.md]
@@ -43,33 +44,60 @@ def recorded_states(plan: dict) -> list[GaussianMixture]:
     return states
 
 
-def retime(run: Path, repeats: int) -> dict:
-    metrics = json.loads((run / "metrics.json").read_text())
-    plan = json.loads((run / "plan.json").read_text())
-    scenario = load_scenario(metrics["scenario"], robots=metrics["n_robots"],
-                             seed=metrics["seed"], alpha=metrics["alpha"],
-                             kappa=metrics["kappa"])
-    states = recorded_states(plan)
-    times = np.zeros((repeats, len(states)))
-    iterations = np.zeros((repeats, len(states)), dtype=int)
-    for r in range(repeats):
-        planner = MacroPlanner(scenario)
-        for k, state in enumerate(states):
+class _Replay:
+    """One recorded run: its scenario, states and the in-run record."""
+
+    def __init__(self, run: Path):
+        self.run = run
+        self.metrics = json.loads((run / "metrics.json").read_text())
+        self.plan = json.loads((run / "plan.json").read_text())
+        m = self.metrics
+        self.scenario = load_scenario(m["scenario"], robots=m["n_robots"], seed=m["seed"],
+                                      alpha=m["alpha"], kappa=m["kappa"])
+        self.states = recorded_states(self.plan)
+        self.times: list[np.ndarray] = []
+        self.iterations: list[list[int]] = []
+
+    def solve_all(self) -> None:
+        """Every state once, in order, with a fresh planner (warm starts as in the run)."""
+        planner = MacroPlanner(self.scenario)
+        times, iterations = np.zeros(len(self.states)), []
+        for k, state in enumerate(self.states):
             start = time.perf_counter()
             _, result = planner.plan(state)
-            times[r, k] = time.perf_counter() - start
-            iterations[r, k] = result.iterations
-    steps = plan["macro_steps"]
-    return {
-        "run": run.name,
-        "commit": _commit(),
-        "n_robots": metrics["n_robots"],
-        "in_run_s": [s["optigmm"]["time_s"] for s in steps],
-        "in_run_iterations": [s["optigmm"]["iterations"] for s in steps],
-        "components": [len(s["weights"]) for s in (st["state"] for st in steps)],
-        "retimed_median_s": np.median(times, axis=0).tolist(),
-        "retimed_iterations": iterations[0].tolist(),
-    }
+            times[k] = time.perf_counter() - start
+            iterations.append(int(result.iterations))
+        self.times.append(times)
+        self.iterations.append(iterations)
+
+    def record(self) -> dict:
+        steps = self.plan["macro_steps"]
+        return {
+            "run": self.run.name,
+            "commit": _commit(),
+            "n_robots": self.metrics["n_robots"],
+            "in_run_s": [s["optigmm"]["time_s"] for s in steps],
+            "in_run_iterations": [s["optigmm"]["iterations"] for s in steps],
+            "components": [len(s["weights"]) for s in (st["state"] for st in steps)],
+            "retimed_median_s": np.median(self.times, axis=0).tolist(),
+            "retimed_iterations": self.iterations[0],
+        }
+
+
+def retime_runs(runs: list[Path], repeats: int) -> list[dict]:
+    """Re-time every run ``repeats`` times, in rounds over all runs (round r solves every
+    run once before round r + 1 starts), so that a slow spell of a shared machine falls on
+    every size alike and the per-state median over the rounds discards it."""
+    replays = [_Replay(run) for run in runs]
+    for _ in range(repeats):
+        for replay in replays:
+            replay.solve_all()
+    return [replay.record() for replay in replays]
+
+
+def retime(run: Path, repeats: int) -> dict:
+    """One run re-timed ``repeats`` times (:func:`retime_runs` of one run)."""
+    return retime_runs([run], repeats)[0]
 
 
 def _commit() -> str:
@@ -91,13 +119,14 @@ def summary(records: list[dict], *, repeats: int | None, command: str) -> str:
     lines = [f"### OptiGMM per macro step, in the run and re-timed alone "
              f"(`scripts/retime_plans.py`, re-timed at commit {', '.join(commits)})", "",
              f"Made by `{command}`"
-             + (f" ({repeats} repeats per state, median)" if repeats else "") + ". "
+             + (f" ({repeats} rounds over all runs, median per state)" if repeats else "") + ". "
              "In-run: `plan.json`'s `optigmm.time_s`, two runs sharing the two cores; "
              "re-timed: the same states solved again in order, alone. Mean over the cell's "
              "runs of each run's mean over its macro steps. t_p in `metrics.json` adds "
              "EstGMM's time to the in-run figure.", "",
-             "| scenario | N_r | runs | components K (mean) | in-run (ms) | re-timed (ms) |",
-             "|---|---|---|---|---|---|"]
+             "| scenario | N_r | runs | components K (mean) | SCP iterations (mean) | in-run (ms) "
+             "| re-timed (ms) |",
+             "|---|---|---|---|---|---|---|"]
     ratios = []
     for scenario, sizes in sorted(cells.items()):
         in_run, again = {}, {}
@@ -105,7 +134,8 @@ def summary(records: list[dict], *, repeats: int | None, command: str) -> str:
             in_run[n] = np.mean([np.mean(r["in_run_s"]) for r in recs])
             again[n] = np.mean([np.mean(r["retimed_median_s"]) for r in recs])
             k = np.mean([np.mean(r["components"]) for r in recs])
-            lines.append(f"| {scenario} | {n} | {len(recs)} | {k:.1f} | "
+            its = np.mean([np.mean(r["retimed_iterations"]) for r in recs])
+            lines.append(f"| {scenario} | {n} | {len(recs)} | {k:.1f} | {its:.1f} | "
                          f"{1e3 * in_run[n]:.1f} | {1e3 * again[n]:.1f} |")
         if len(sizes) > 1:
             ratios.append(f"{scenario}: in-run {max(in_run.values()) / min(in_run.values()):.2f}"
@@ -138,10 +168,8 @@ def main(argv=None) -> None:
             args.summary.write_text(summary(out, repeats=None, command=" ".join(
                 ["scripts/retime_plans.py"] + sys.argv[1:])))
         return
-    out = []
-    for run in args.runs:
-        rec = retime(run, args.repeats)
-        out.append(rec)
+    out = retime_runs(args.runs, args.repeats)
+    for rec in out:
         print(f"{rec['run']}: step  K  iters(run/again)  in-run ms  re-timed ms")
         for k, (a, b, c, d, e) in enumerate(zip(rec["components"], rec["in_run_iterations"],
                                                 rec["retimed_iterations"], rec["in_run_s"],

@@ -24,9 +24,10 @@ def test_summary_means_and_ratios():
         _record("scenario1-crover-n1000", 1000, [0.09, 0.09], [0.04, 0.04], [4, 4], [4, 2]),
     ]
     text = summary(records, repeats=3, command="x")
-    # n25: in-run mean of run means (0.03 + 0.03) / 2 = 30 ms, re-timed (0.02 + 0.02) / 2.
-    assert "| scenario1 | 25 | 2 | 2.5 | 30.0 | 20.0 |" in text
-    assert "| scenario1 | 1000 | 1 | 4.0 | 90.0 | 40.0 |" in text
+    # n25: in-run mean of run means (0.03 + 0.03) / 2 = 30 ms, re-timed (0.02 + 0.02) / 2;
+    # iterations (2.5 + 2) / 2 = 2.25.
+    assert "| scenario1 | 25 | 2 | 2.5 | 2.2 | 30.0 | 20.0 |" in text
+    assert "| scenario1 | 1000 | 1 | 4.0 | 3.0 | 90.0 | 40.0 |" in text
     assert "scenario1: in-run 3.00, re-timed 2.00" in text
     # K = 2: per-iteration times 0.01/2, 0.02/2, 0.02/2 -> 8.3 ms; K = 4: 0.03/3, 0.04/4,
     # 0.04/2 -> 13.3 ms.
