@@ -81,6 +81,7 @@ class _Replay:
             "components": [len(s["weights"]) for s in (st["state"] for st in steps)],
             "retimed_median_s": np.median(self.times, axis=0).tolist(),
             "retimed_iterations": self.iterations[0],
+            "rounds": len(self.times),
         }
 
 
@@ -116,10 +117,13 @@ def summary(records: list[dict], *, repeats: int | None, command: str) -> str:
         scenario = rec["run"].split("-")[0]
         cells.setdefault(scenario, {}).setdefault(rec["n_robots"], []).append(rec)
     commits = sorted({r.get("commit", "not recorded") for r in records})
+    rounds = sorted({r["rounds"] for r in records if "rounds" in r}) or (
+        [repeats] if repeats else [])
     lines = [f"### OptiGMM per macro step, in the run and re-timed alone "
              f"(`scripts/retime_plans.py`, re-timed at commit {', '.join(commits)})", "",
              f"Made by `{command}`"
-             + (f" ({repeats} rounds over all runs, median per state)" if repeats else "") + ". "
+             + (f" ({', '.join(map(str, rounds))} rounds over all runs, median per state)"
+                if rounds else "") + ". "
              "In-run: `plan.json`'s `optigmm.time_s`, two runs sharing the two cores; "
              "re-timed: the same states solved again in order, alone. Mean over the cell's "
              "runs of each run's mean over its macro steps. t_p in `metrics.json` adds "
