@@ -110,6 +110,16 @@ def _commit() -> str:
         return "unknown"
 
 
+def _ratios(records: list[dict]) -> str:
+    """Re-timed max / min over sizes per scenario, of one pass."""
+    cells: dict = {}
+    for rec in records:
+        cells.setdefault(rec["run"].split("-")[0], {}).setdefault(
+            rec["n_robots"], []).append(np.mean(rec["retimed_median_s"]))
+    means = {sc: [np.mean(v) for v in sizes.values()] for sc, sizes in sorted(cells.items())}
+    return ", ".join(f"{sc} {max(m) / min(m):.2f}" for sc, m in means.items())
+
+
 def summary(records: list[dict], *, repeats: int | None, command: str) -> str:
     """Markdown: per scenario and size, in-run against re-timed OptiGMM time per step."""
     cells: dict = {}
@@ -127,9 +137,10 @@ def summary(records: list[dict], *, repeats: int | None, command: str) -> str:
              "In-run: `plan.json`'s `optigmm.time_s`, two runs sharing the two cores; "
              "re-timed: the same states solved again in order, alone. Mean over the cell's "
              "runs of each run's mean over its macro steps. t_p in `metrics.json` adds "
-             "EstGMM's time to the in-run figure.", "",
-             "| scenario | N_r | runs | components K (mean) | SCP iterations (mean) | in-run (ms) "
-             "| re-timed (ms) |",
+             "EstGMM's time to the in-run figure. Several passes: pooled (every run's record of "
+             "every pass weighs the same).", "",
+             "| scenario | N_r | records (runs x passes) | components K (mean) "
+             "| SCP iterations (mean) | in-run (ms) | re-timed (ms) |",
              "|---|---|---|---|---|---|---|"]
     ratios = []
     for scenario, sizes in sorted(cells.items()):
@@ -161,16 +172,22 @@ def main(argv=None) -> None:
     ap.add_argument("runs", nargs="*", type=Path)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--json", type=Path, help="write the per-step records here")
-    ap.add_argument("--load", type=Path, help="read the records from here; no re-timing")
+    ap.add_argument("--load", type=Path, nargs="+",
+                    help="read the records of one or more passes from here; no re-timing")
     ap.add_argument("--summary", type=Path, help="write the markdown summary here")
     args = ap.parse_args(argv)
     if bool(args.load) == bool(args.runs):
         ap.error("give run folders or --load, not both")
     if args.load:
-        out = json.loads(args.load.read_text())
+        passes = [json.loads(path.read_text()) for path in args.load]
         if args.summary:
-            args.summary.write_text(summary(out, repeats=None, command=" ".join(
-                ["scripts/retime_plans.py"] + sys.argv[1:])))
+            command = " ".join(["scripts/retime_plans.py"] + sys.argv[1:])
+            text = summary([r for p in passes for r in p], repeats=None, command=command)
+            if len(passes) > 1:
+                text += "\nEach pass alone: " + "; ".join(
+                    f"{path.name}: {_ratios(p)}" for path, p in zip(args.load, passes,
+                                                                     strict=True)) + ".\n"
+            args.summary.write_text(text)
         return
     out = retime_runs(args.runs, args.repeats)
     for rec in out:
