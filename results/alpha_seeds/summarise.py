@@ -15,7 +15,9 @@ seed (each seed is one set of start positions, run at both alphas):
   whole trajectory (Fig. 7's quantity), its lower quartile, and D;
 * the paired differences (alpha 0.05 minus alpha 0.3): mean with a 95 % t interval, the
   seeds where 0.05 is larger, a two-sided sign test and Wilcoxon's signed-rank test;
-* the macro steps at which a CVaR row (9i) binds (plan.json).
+* the macro steps at which a CVaR row (9i) binds (plan.json);
+* the planned mixtures' mass within 1 m of an obstacle, pooled over the run's macro steps
+  (``reproduce.records.planned_mass_near``, Monte Carlo): the plan-level side of Fig. 7.
 
 Writes table.md, table.csv and alpha_seeds.png here (table_1000.md, table_1000.csv and
 alpha_seeds_1000.png with ``--robots 1000``, the paper's size, from alpha_seeds_1000.toml).
@@ -66,9 +68,16 @@ def _reproduction_runs() -> dict:
 
 def collect() -> list[dict]:
     from crover_opt.reproduce.provenance import staleness
-    from crover_opt.reproduce.records import ensure_summary, load_record, summary_matches
+    from crover_opt.reproduce.records import (
+        ensure_summary,
+        load_record,
+        planned_mass_near,
+        summary_matches,
+    )
     from crover_opt.reproduce.tables import binding_steps
+    from crover_opt.scenario import load_scenario
 
+    obstacles = load_scenario("scenario2", robots=25).convex_obstacles
     runs = {**_reproduction_runs(), **_sweep_runs()}
     out = []
     for seed in sorted({s for s, _ in runs}, key=lambda s: -1 if s is None else s):
@@ -86,6 +95,8 @@ def collect() -> list[dict]:
             row.update({f"{key}_median_m": float(np.median(clearance)),
                         f"{key}_q1_m": float(np.percentile(clearance, 25)),
                         f"{key}_D_m": record.metrics["D_mean_m"],
+                        f"{key}_planned_near_pct": 100 * planned_mass_near(record,
+                                                                           obstacles)[0],
                         f"{key}_success": record.success, f"{key}_contact": record.contact,
                         f"{key}_binding_steps": binding, f"{key}_macro_steps": steps,
                         f"{key}_commit": record.metrics["git_commit"][:7],
@@ -123,7 +134,9 @@ def write(rows: list[dict]) -> None:
                     for a in ALPHAS if r[f"a{a:g}_stale"]})
     quantities = (("median per-robot min d_io (m)", "median_m", 3),
                   ("lower quartile of per-robot min d_io (m)", "q1_m", 3),
-                  ("D (m)", "D_m", 2))
+                  ("D (m)", "D_m", 2),
+                  ("planned mass within 1 m of obstacles, over the macro steps (%)",
+                   "planned_near_pct", 2))
     lines = [f"### Fig. 7 at {ROBOTS} robots over {len(rows)} seeds (scenario2, C-ROVER)", "",
              f"Made by `results/alpha_seeds/summarise.py` from runs at commit(s) "
              f"{', '.join(commits)}: the reproduction's three seeds (file, 1, 2) and "
