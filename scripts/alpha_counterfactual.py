@@ -1,0 +1,101 @@
+"""Where (9i) binds at alpha 0.05, what would alpha 0.3 have planned from the same state?
+
+Fig. 7's runs at the two alphas part from macro step 0 on, so their plans are never
+compared at one state.  This takes every macro step of scenario2's alpha-0.05 C-ROVER runs
+(the reproduction's Fig. 7 cell and the seed studies in ``results/alpha_seeds``) at which
+a CVaR row binds, and solves (P) from that recorded state twice, cold (no warm start), at
+alpha 0.05 and at alpha 0.3, all else the scenario's.  Per state it compares the planned
+next mixtures: their mass within 1 m of an obstacle (Monte Carlo, the same draws for both)
+and how many CVaR rows (9i) bind.
+Prints one line per state and the paired summary.
+
+    .venv/bin/python scripts/alpha_counterfactual.py [--robots 1000 250] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from crover_opt.geometry import signed_distances
+from crover_opt.gmm import GaussianMixture
+from crover_opt.macro.guidance import first_transport
+from crover_opt.macro.planner import MacroPlanner
+from crover_opt.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+NEAR_M = 1.0
+DRAWS = 4000
+
+
+def alpha_runs(robots: int) -> list[Path]:
+    """scenario2's C-ROVER runs at alpha 0.05 and ``robots`` robots: the reproduction's
+    (file seed, 1, 2) and the seed study's."""
+    sweep = ROOT / "results" / "sweep" / "runs"
+    study = ROOT / "results" / "alpha_seeds" / ("sweep1000" if robots == 1000 else "sweep")
+    runs = [sweep / f"scenario2-crover-n{robots}"]
+    runs += [sweep / f"scenario2-crover-n{robots}-s{s}" for s in (1, 2)]
+    runs += sorted(study.glob(f"runs/scenario2-crover-n{robots}-a0.05-s*"))
+    return [r for r in runs if (r / "plan.json").is_file()]
+
+
+def mixture(d: dict) -> GaussianMixture:
+    return GaussianMixture(np.asarray(d["weights"]), np.asarray(d["means"]),
+                           np.asarray(d["covariances"]))
+
+
+def planned_near(gmm: GaussianMixture, obstacles, seed: int) -> float:
+    draws = gmm.sample(DRAWS, seed=np.random.default_rng(seed))
+    sd, _ = signed_distances(draws, obstacles)
+    return float(np.mean(sd.min(axis=0) < NEAR_M))
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robots", type=int, nargs="+", default=[1000, 250])
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args(argv)
+    out = []
+    for robots in args.robots:
+        scenario = {a: load_scenario("scenario2", robots=robots, alpha=a) for a in (0.05, 0.3)}
+        obstacles = scenario[0.05].convex_obstacles
+        rows = []
+        for run in alpha_runs(robots):
+            metrics = json.loads((run / "metrics.json").read_text())
+            assert metrics["alpha"] == 0.05, run
+            steps = json.loads((run / "plan.json").read_text())["macro_steps"]
+            for step in steps:
+                if not step.get("binding_cvar_rows"):
+                    continue
+                state = mixture(step["state"])
+                near, binding = {}, {}
+                for a in (0.05, 0.3):
+                    planner = MacroPlanner(scenario[a])
+                    problem, result = planner.plan(state, warm=False)
+                    planned = first_transport(problem, result)[1]   # as the run draws it
+                    near[a] = planned_near(planned, obstacles, seed=step["macro_step"])
+                    binding[a] = int(result.binding_rows)
+                rows.append({"robots": robots, "run": run.name, "macro_step": step["macro_step"],
+                             "near_005": near[0.05], "near_03": near[0.3],
+                             "binding_005": binding[0.05], "binding_03": binding[0.3]})
+                r = rows[-1]
+                print(f"{run.name} step {r['macro_step']}: planned mass within {NEAR_M:g} m "
+                      f"{100 * r['near_005']:.2f} % (alpha 0.05, {r['binding_005']} binding) vs "
+                      f"{100 * r['near_03']:.2f} % (alpha 0.3, {r['binding_03']} binding)")
+        diff = np.array([r["near_005"] - r["near_03"] for r in rows])
+        if len(diff):
+            print(f"{robots} robots: {len(diff)} binding states from {len(alpha_runs(robots))} "
+                  f"runs; planned mass near obstacles, alpha 0.05 minus 0.3: mean "
+                  f"{100 * diff.mean():+.3f} % (median {100 * np.median(diff):+.3f} %), "
+                  f"smaller at 0.05 at {int((diff < 0).sum())}, equal at "
+                  f"{int((diff == 0).sum())}, larger at {int((diff > 0).sum())}")
+        out += rows
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
