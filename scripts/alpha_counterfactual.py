@@ -91,7 +91,13 @@ def main(argv=None) -> None:
                   f"runs; planned mass near obstacles, alpha 0.05 minus 0.3: mean "
                   f"{100 * diff.mean():+.3f} % (median {100 * np.median(diff):+.3f} %), "
                   f"smaller at 0.05 at {int((diff < 0).sum())}, equal at "
-                  f"{int((diff == 0).sum())}, larger at {int((diff > 0).sum())}")
+                  f"{int((diff == 0).sum())}, larger at {int((diff > 0).sum())}; mean "
+                  f"{100 * np.mean([r['near_005'] for r in rows]):.2f} % against "
+                  f"{100 * np.mean([r['near_03'] for r in rows]):.2f} %, standard error of "
+                  f"the mean difference {100 * diff.std(ddof=1) / np.sqrt(len(diff)):.3f} %; "
+                  f"re-solved, a CVaR row binds at alpha 0.05 in "
+                  f"{sum(r['binding_005'] > 0 for r in rows)} and at alpha 0.3 in "
+                  f"{sum(r['binding_03'] > 0 for r in rows)} of {len(rows)}")
         out += rows
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))
