@@ -4,8 +4,11 @@ For the C-ROVER runs of Tables II and III (``results/sweep/runs``) this reads ea
 step's starting mixture (``plan.json``'s ``state``, EstGMM's estimate from the robots) and
 prints per scenario and swarm size, over the macro steps of the cell's runs: the mixture's
 RMS spread ``sqrt(trace(Sigma_total))`` (the mixture's total covariance: within and between
-components), the mean component count K, and the share of macro steps with K >= 6.
-Nothing is run; only the records are read.
+components), the mean component count K, the share of macro steps with K >= 6, and where
+the components come from: a component whose mean is one of the previous step's planned
+means is a planned component that kept robots (Alg. 1's inliers), one on a GC mean that
+is not is an outlier GC, anything else a merge.  Also the planned mixtures' mean
+component count.  Nothing is run; only the records are read.
 
     .venv/bin/python scripts/component_spread.py [results/sweep/runs]
 """
@@ -17,6 +20,9 @@ import json
 from pathlib import Path
 
 import numpy as np
+
+from crover_opt.macro.planner import MacroPlanner
+from crover_opt.scenario import load_scenario
 
 SIZES = (25, 50, 250, 500, 1000)
 
@@ -37,18 +43,35 @@ def main(argv=None) -> None:
     ap.add_argument("runs", nargs="?", type=Path, default=Path("results/sweep/runs"))
     args = ap.parse_args(argv)
     print("| scenario | N_r | runs | macro steps | RMS spread (m) | components K (mean) | "
-          "steps with K >= 6 |")
-    print("|---|---|---|---|---|---|---|")
+          "steps with K >= 6 | per step: planned components kept / outlier GCs / merged | "
+          "planned mixture's components (mean) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for scenario in ("scenario1", "scenario2"):
+        gc_means = MacroPlanner(load_scenario(scenario, robots=25)).gcs.means
         for n in SIZES:
             folders = sorted(args.runs.glob(f"{scenario}-crover-n{n}")) + sorted(
                 args.runs.glob(f"{scenario}-crover-n{n}-s[0-9]*"))
-            states = [s["state"] for f in folders
-                      for s in json.loads((f / "plan.json").read_text())["macro_steps"]]
+            runs = [json.loads((f / "plan.json").read_text())["macro_steps"] for f in folders]
+            states = [s["state"] for steps in runs for s in steps]
             k = np.array([len(s["weights"]) for s in states])
             spread = np.mean([rms_spread(s) for s in states])
+            origin = np.zeros(3)
+            pairs = [(a, b) for steps in runs for a, b in zip(steps[:-1], steps[1:],
+                                                             strict=True)]
+            for prev, cur in pairs:
+                planned = np.asarray(prev["planned"]["means"])
+                for mean in np.asarray(cur["state"]["means"]):
+                    if np.linalg.norm(planned - mean, axis=1).min() < 1e-6:
+                        origin[0] += 1
+                    elif np.linalg.norm(gc_means - mean, axis=1).min() < 1e-6:
+                        origin[1] += 1
+                    else:
+                        origin[2] += 1
+            origin /= max(len(pairs), 1)
+            planned_k = np.mean([len(s["planned"]["weights"]) for steps in runs for s in steps])
             print(f"| {scenario} | {n} | {len(folders)} | {len(states)} | {spread:.1f} | "
-                  f"{k.mean():.2f} | {100 * np.mean(k >= 6):.0f} % |")
+                  f"{k.mean():.2f} | {100 * np.mean(k >= 6):.0f} % | {origin[0]:.2f} / "
+                  f"{origin[1]:.2f} / {origin[2]:.2f} | {planned_k:.2f} |")
 
 
 if __name__ == "__main__":
