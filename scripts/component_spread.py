@@ -10,7 +10,10 @@ means is a planned component that kept robots (Alg. 1's inliers), one on a GC me
 is not is an outlier GC, anything else a merge.  Also the planned mixtures' mean
 component count.  Nothing is run; only the records are read.
 
-    .venv/bin/python scripts/component_spread.py [results/sweep/runs]
+    .venv/bin/python scripts/component_spread.py [results/sweep/runs] [--per-step]
+
+``--per-step`` adds, per scenario and size, the mean component count at each macro step
+(over the cell's runs that reached that step): where in the transit the mixture divides.
 """
 
 from __future__ import annotations
@@ -41,7 +44,9 @@ def rms_spread(state: dict) -> float:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="?", type=Path, default=Path("results/sweep/runs"))
+    ap.add_argument("--per-step", action="store_true")
     args = ap.parse_args(argv)
+    per_step = []
     print("| scenario | N_r | runs | macro steps | RMS spread (m) | components K (mean) | "
           "steps with K >= 6 | per step: planned components kept / outlier GCs / merged | "
           "planned mixture's components (mean) |")
@@ -69,9 +74,17 @@ def main(argv=None) -> None:
                         origin[2] += 1
             origin /= max(len(pairs), 1)
             planned_k = np.mean([len(s["planned"]["weights"]) for steps in runs for s in steps])
+            counts = [[len(s["state"]["weights"]) for s in steps] for steps in runs]
+            longest = max(map(len, counts), default=0)
+            per_step.append(f"{scenario}, {n} robots: " + " ".join(
+                f"{np.mean([c[i] for c in counts if i < len(c)]):.1f}" for i in range(longest)))
             print(f"| {scenario} | {n} | {len(folders)} | {len(states)} | {spread:.1f} | "
                   f"{k.mean():.2f} | {100 * np.mean(k >= 6):.0f} % | {origin[0]:.2f} / "
                   f"{origin[1]:.2f} / {origin[2]:.2f} | {planned_k:.2f} |")
+    if args.per_step:
+        print("\nMean component count per macro step (0, 1, ...):\n")
+        for line in per_step:
+            print(f"- {line}")
 
 
 if __name__ == "__main__":
