@@ -20,37 +20,34 @@ from pathlib import Path
 
 import numpy as np
 
-from crover_opt.geometry import signed_distances
 from crover_opt.gmm import GaussianMixture
 from crover_opt.macro.guidance import first_transport
 from crover_opt.macro.planner import MacroPlanner
+from crover_opt.reproduce.grid import FULL, Grid
+from crover_opt.reproduce.records import NEAR_OBSTACLE_M, near_obstacle_hits
 from crover_opt.scenario import load_scenario
+from crover_opt.sweep import load_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
-NEAR_M = 1.0
-DRAWS = 4000
+STUDIES = {1000: ("alpha_seeds_1000.toml", "sweep1000"), 250: ("alpha_seeds.toml", "sweep")}
 
 
 def alpha_runs(robots: int) -> list[Path]:
     """scenario2's C-ROVER runs at alpha 0.05 and ``robots`` robots: the reproduction's
-    (file seed, 1, 2) and the seed study's."""
-    sweep = ROOT / "results" / "sweep" / "runs"
-    study = ROOT / "results" / "alpha_seeds" / ("sweep1000" if robots == 1000 else "sweep")
-    runs = [sweep / f"scenario2-crover-n{robots}"]
-    runs += [sweep / f"scenario2-crover-n{robots}-s{s}" for s in (1, 2)]
-    runs += sorted(study.glob(f"runs/scenario2-crover-n{robots}-a0.05-s*"))
+    Fig. 7 cell (file seed, 1, 2) and the seed study's (``results/alpha_seeds``)."""
+    runs = [ROOT / "results" / "sweep" / "runs" / s.run_id
+            for s in Grid(FULL).alpha_cell(0.05, robots)]
+    if robots in STUDIES:
+        toml, folder = STUDIES[robots]
+        study = ROOT / "results" / "alpha_seeds"
+        runs += [study / folder / "runs" / s.run_id
+                 for s in load_sweep(study / toml).runs if s.alpha == 0.05]
     return [r for r in runs if (r / "plan.json").is_file()]
 
 
 def mixture(d: dict) -> GaussianMixture:
     return GaussianMixture(np.asarray(d["weights"]), np.asarray(d["means"]),
                            np.asarray(d["covariances"]))
-
-
-def planned_near(gmm: GaussianMixture, obstacles, seed: int) -> float:
-    draws = gmm.sample(DRAWS, seed=np.random.default_rng(seed))
-    sd, _ = signed_distances(draws, obstacles)
-    return float(np.mean(sd.min(axis=0) < NEAR_M))
 
 
 def main(argv=None) -> None:
@@ -62,6 +59,8 @@ def main(argv=None) -> None:
     for robots in args.robots:
         scenario = {a: load_scenario("scenario2", robots=robots, alpha=a) for a in (0.05, 0.3)}
         obstacles = scenario[0.05].convex_obstacles
+        # Solved cold (warm=False), so one planner per alpha serves every state.
+        planners = {a: MacroPlanner(sc) for a, sc in scenario.items()}
         rows = []
         for run in alpha_runs(robots):
             metrics = json.loads((run / "metrics.json").read_text())
@@ -72,17 +71,18 @@ def main(argv=None) -> None:
                     continue
                 state = mixture(step["state"])
                 near, binding = {}, {}
-                for a in (0.05, 0.3):
-                    planner = MacroPlanner(scenario[a])
+                for a, planner in planners.items():
                     problem, result = planner.plan(state, warm=False)
                     planned = first_transport(problem, result)[1]   # as the run draws it
-                    near[a] = planned_near(planned, obstacles, seed=step["macro_step"])
+                    rng = np.random.default_rng(step["macro_step"])  # the same for both
+                    near[a] = float(near_obstacle_hits(planned, obstacles, rng).mean())
                     binding[a] = int(result.binding_rows)
                 rows.append({"robots": robots, "run": run.name, "macro_step": step["macro_step"],
                              "near_005": near[0.05], "near_03": near[0.3],
                              "binding_005": binding[0.05], "binding_03": binding[0.3]})
                 r = rows[-1]
-                print(f"{run.name} step {r['macro_step']}: planned mass within {NEAR_M:g} m "
+                print(f"{run.name} step {r['macro_step']}: planned mass within "
+                      f"{NEAR_OBSTACLE_M:g} m "
                       f"{100 * r['near_005']:.2f} % (alpha 0.05, {r['binding_005']} binding) vs "
                       f"{100 * r['near_03']:.2f} % (alpha 0.3, {r['binding_03']} binding)")
         diff = np.array([r["near_005"] - r["near_03"] for r in rows])

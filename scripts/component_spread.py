@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from crover_opt.macro.planner import MacroPlanner
+from crover_opt.macro.discretization import gc_set_for_scenario
+from crover_opt.reproduce.grid import FULL, Grid
 from crover_opt.scenario import load_scenario
 
 SIZES = (25, 50, 250, 500, 1000)
@@ -51,11 +52,11 @@ def main(argv=None) -> None:
           "steps with K >= 6 | per step: planned components kept / outlier GCs / merged | "
           "planned mixture's components (mean) |")
     print("|---|---|---|---|---|---|---|---|---|")
+    grid = Grid(FULL)
     for scenario in ("scenario1", "scenario2"):
-        gc_means = MacroPlanner(load_scenario(scenario, robots=25)).gcs.means
+        gc_means = gc_set_for_scenario(load_scenario(scenario, robots=25)).means
         for n in SIZES:
-            folders = sorted(args.runs.glob(f"{scenario}-crover-n{n}")) + sorted(
-                args.runs.glob(f"{scenario}-crover-n{n}-s[0-9]*"))
+            folders = [args.runs / s.run_id for s in grid.comparison_cell(scenario, "crover", n)]
             runs = [json.loads((f / "plan.json").read_text())["macro_steps"] for f in folders]
             states = [s["state"] for steps in runs for s in steps]
             k = np.array([len(s["weights"]) for s in states])

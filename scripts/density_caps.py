@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from crover_opt.macro.planner import MacroPlanner
+from crover_opt.macro.discretization import gc_set_for_scenario
+from crover_opt.reproduce.grid import FULL, Grid
 from crover_opt.scenario import load_scenario
 
 SIZES = (25, 50, 250, 500, 1000)
@@ -44,17 +45,16 @@ def main(argv=None) -> None:
     print("| scenario | robots per GC at the packing fraction (min / median) | N_r | runs | "
           "macro steps with a weight at its (9h) cap |")
     print("|---|---|---|---|---|")
+    grid = Grid(FULL)
     for scenario in ("scenario1", "scenario2"):
         sc = load_scenario(scenario)
-        planner = MacroPlanner(sc)
-        capacity = planner.gcs.footprint_capacity(sc.swarm.robot.radius,
-                                                  sc.planner.packing_fraction)
+        gcs = gc_set_for_scenario(sc)
+        capacity = gcs.footprint_capacity(sc.swarm.robot.radius, sc.planner.packing_fraction)
         for n in SIZES:
             at = total = runs = 0
-            for run in sorted(args.runs.glob(f"{scenario}-crover-n{n}")) + sorted(
-                    args.runs.glob(f"{scenario}-crover-n{n}-s[0-9]*")):
-                a, t = caps_reached(json.loads((run / "plan.json").read_text()),
-                                    planner.gcs.means, capacity, n)
+            for spec in grid.comparison_cell(scenario, "crover", n):
+                a, t = caps_reached(json.loads((args.runs / spec.run_id / "plan.json")
+                                               .read_text()), gcs.means, capacity, n)
                 at, total, runs = at + a, total + t, runs + 1
             print(f"| {scenario} | {capacity.min():.0f} / {np.median(capacity):.0f} | {n} | "
                   f"{runs} | {at} of {total} |")

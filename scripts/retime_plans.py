@@ -110,22 +110,27 @@ def _commit() -> str:
         return "unknown"
 
 
+def _cells(records: list[dict]) -> dict:
+    """scenario -> swarm size -> the records of that cell, sizes in increasing order."""
+    cells: dict = {}
+    for rec in sorted(records, key=lambda r: r["n_robots"]):
+        cells.setdefault(rec["run"].split("-")[0], {}).setdefault(rec["n_robots"], []).append(rec)
+    return dict(sorted(cells.items()))
+
+
+def _size_means(sizes: dict, key: str) -> dict:
+    """Per size, the mean over the cell's records of each record's mean of ``key``."""
+    return {n: np.mean([np.mean(r[key]) for r in recs]) for n, recs in sizes.items()}
+
+
 def _ratios(records: list[dict]) -> str:
     """Re-timed max / min over sizes per scenario, of one pass."""
-    cells: dict = {}
-    for rec in records:
-        cells.setdefault(rec["run"].split("-")[0], {}).setdefault(
-            rec["n_robots"], []).append(np.mean(rec["retimed_median_s"]))
-    means = {sc: [np.mean(v) for v in sizes.values()] for sc, sizes in sorted(cells.items())}
-    return ", ".join(f"{sc} {max(m) / min(m):.2f}" for sc, m in means.items())
+    means = {sc: _size_means(sizes, "retimed_median_s") for sc, sizes in _cells(records).items()}
+    return ", ".join(f"{sc} {max(m.values()) / min(m.values()):.2f}" for sc, m in means.items())
 
 
 def summary(records: list[dict], *, repeats: int | None, command: str) -> str:
     """Markdown: per scenario and size, in-run against re-timed OptiGMM time per step."""
-    cells: dict = {}
-    for rec in records:
-        scenario = rec["run"].split("-")[0]
-        cells.setdefault(scenario, {}).setdefault(rec["n_robots"], []).append(rec)
     commits = sorted({r.get("commit", "not recorded") for r in records})
     rounds = sorted({r["rounds"] for r in records if "rounds" in r}) or (
         [repeats] if repeats else [])
@@ -143,14 +148,13 @@ def summary(records: list[dict], *, repeats: int | None, command: str) -> str:
              "| SCP iterations (mean) | in-run (ms) | re-timed (ms) |",
              "|---|---|---|---|---|---|---|"]
     ratios = []
-    for scenario, sizes in sorted(cells.items()):
-        in_run, again = {}, {}
-        for n, recs in sorted(sizes.items()):
-            in_run[n] = np.mean([np.mean(r["in_run_s"]) for r in recs])
-            again[n] = np.mean([np.mean(r["retimed_median_s"]) for r in recs])
-            k = np.mean([np.mean(r["components"]) for r in recs])
-            its = np.mean([np.mean(r["retimed_iterations"]) for r in recs])
-            lines.append(f"| {scenario} | {n} | {len(recs)} | {k:.1f} | {its:.1f} | "
+    for scenario, sizes in _cells(records).items():
+        in_run = _size_means(sizes, "in_run_s")
+        again = _size_means(sizes, "retimed_median_s")
+        k = _size_means(sizes, "components")
+        its = _size_means(sizes, "retimed_iterations")
+        for n, recs in sizes.items():
+            lines.append(f"| {scenario} | {n} | {len(recs)} | {k[n]:.1f} | {its[n]:.1f} | "
                          f"{1e3 * in_run[n]:.1f} | {1e3 * again[n]:.1f} |")
         if len(sizes) > 1:
             ratios.append(f"{scenario}: in-run {max(in_run.values()) / min(in_run.values()):.2f}"

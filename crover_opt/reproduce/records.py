@@ -207,12 +207,22 @@ PLAN_DRAWS_PER_STEP = 4000
 PLAN_DRAW_SEED = 0
 
 
+def near_obstacle_hits(gmm, obstacles, rng: np.random.Generator, *,
+                       draws: int = PLAN_DRAWS_PER_STEP,
+                       distance: float = NEAR_OBSTACLE_M) -> np.ndarray:
+    """``draws`` samples of the mixture ``gmm`` (drawn with ``rng``): whether each lies
+    within ``distance`` of an obstacle (convex polygons), as a boolean array."""
+    from ..geometry import signed_distances
+
+    sd, _ = signed_distances(gmm.sample(draws, seed=rng), obstacles)
+    return sd.min(axis=0) < distance
+
+
 def planned_mass_near(record: RunRecord, obstacles, distance: float = NEAR_OBSTACLE_M
                       ) -> tuple[float, float]:
     """Monte Carlo estimate of the planned mixtures' mass within ``distance`` of the
     ``obstacles`` (convex polygons), pooled over the run's macro steps (plan.json's
     ``planned``), and its standard error; ``(nan, nan)`` without plans."""
-    from ..geometry import signed_distances
     from ..gmm import GaussianMixture
 
     plans = [p["planned"] for p in record.plans() if "planned" in p]
@@ -224,9 +234,7 @@ def planned_mass_near(record: RunRecord, obstacles, distance: float = NEAR_OBSTA
         gmm = GaussianMixture(np.asarray(planned["weights"], float),
                               np.asarray(planned["means"], float),
                               np.asarray(planned["covariances"], float))
-        draws = gmm.sample(PLAN_DRAWS_PER_STEP, seed=rng)
-        sd, _ = signed_distances(draws, obstacles)
-        near.append(sd.min(axis=0) < distance)
+        near.append(near_obstacle_hits(gmm, obstacles, rng, distance=distance))
     hits = np.concatenate(near)
     p = float(hits.mean())
     return p, float(np.sqrt(p * (1.0 - p) / hits.size))
