@@ -192,6 +192,17 @@ class GaussianMixture:
             "covariances": self.covariances.tolist(),
         }
 
+    @classmethod
+    def from_dict(cls, record: dict) -> GaussianMixture:
+        """The mixture of :meth:`to_dict`'s form (plan.json's ``state`` and ``planned``);
+        checked as the constructor checks its arrays."""
+        missing = [key for key in ("weights", "means", "covariances") if key not in record]
+        if missing:
+            raise ValueError(f"a mixture record needs {', '.join(missing)}")
+        return cls(np.asarray(record["weights"], dtype=float),
+                   np.asarray(record["means"], dtype=float),
+                   np.asarray(record["covariances"], dtype=float))
+
 
 def w2_squared_pairwise(means1, covs1, means2, covs2) -> np.ndarray:
     """Squared W2 (eq. 1) between every pair of Gaussians, ``(K1, K2)``.

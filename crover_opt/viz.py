@@ -135,8 +135,7 @@ def plot_macro_rollout(scenario, steps, path, *, every: int = 2) -> None:
 def _gmm_from_record(record):
     from .gmm import GaussianMixture
 
-    return GaussianMixture(np.asarray(record["weights"]), np.asarray(record["means"]),
-                           np.asarray(record["covariances"]))
+    return GaussianMixture.from_dict(record)
 
 
 _STOPPED = {

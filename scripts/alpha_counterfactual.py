@@ -45,11 +45,6 @@ def alpha_runs(robots: int) -> list[Path]:
     return [r for r in runs if (r / "plan.json").is_file()]
 
 
-def mixture(d: dict) -> GaussianMixture:
-    return GaussianMixture(np.asarray(d["weights"]), np.asarray(d["means"]),
-                           np.asarray(d["covariances"]))
-
-
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", type=int, nargs="+", default=[1000, 250])
@@ -69,7 +64,7 @@ def main(argv=None) -> None:
             for step in steps:
                 if not step.get("binding_cvar_rows"):
                     continue
-                state = mixture(step["state"])
+                state = GaussianMixture.from_dict(step["state"])
                 near, binding = {}, {}
                 for a, planner in planners.items():
                     problem, result = planner.plan(state, warm=False)

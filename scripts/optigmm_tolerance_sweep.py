@@ -53,9 +53,7 @@ def replay_states(planner, steps, **solve_options) -> list[dict]:
                "max_iterations": p.max_iterations, **solve_options}
     previous, rows = None, []
     for step in steps:
-        s = step["state"]
-        state = GaussianMixture(np.array(s["weights"]), np.array(s["means"]),
-                                np.array(s["covariances"]))
+        state = GaussianMixture.from_dict(step["state"])
         problem = planner.problem(state)
         t0 = time.perf_counter()
         res = solve_optigmm(problem, warm_start=previous, **options)

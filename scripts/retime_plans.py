@@ -36,12 +36,7 @@ from crover_opt.scenario import load_scenario
 
 def recorded_states(plan: dict) -> list[GaussianMixture]:
     """The mixture each macro step of ``plan.json`` started from."""
-    states = []
-    for step in plan["macro_steps"]:
-        s = step["state"]
-        states.append(GaussianMixture(np.asarray(s["weights"]), np.asarray(s["means"]),
-                                      np.asarray(s["covariances"])))
-    return states
+    return [GaussianMixture.from_dict(step["state"]) for step in plan["macro_steps"]]
 
 
 class _Replay:

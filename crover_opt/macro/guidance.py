@@ -125,7 +125,8 @@ class GMMGuidance:
         t0 = time.perf_counter()
         mixtures = [interpolate_mixtures(state, planned, s / n_apf, plan=coupling)
                     for s in range(1, n_apf + 1)]
-        ends = transport_targets(p_now, state, planned, coupling)
+        counts = {"assignment_fallbacks": 0}
+        ends = transport_targets(p_now, state, planned, coupling, counts=counts)
         t_frac = np.linspace(0.0, 1.0, n_apf + 1)[:, None, None]
         carrier = p_now[None] + t_frac * (ends - p_now)[None]
         stray = state.mahalanobis(p_now).min(axis=1) > cfg.straggler_mahalanobis
@@ -151,13 +152,16 @@ class GMMGuidance:
         record = {"macro_step": macro_step, "state": state.to_dict(),
                   "planned": planned.to_dict(),
                   "stragglers": int(stray.sum()), "blocked": int(blocked.sum()),
+                  "assignment_fallbacks": counts["assignment_fallbacks"],
                   "binding_cvar_rows": result.binding_rows,
                   "optigmm": {"status": result.status, "iterations": result.iterations,
                               "objective": result.objective,
                               "max_cvar_violation": result.max_cvar_violation,
                               "time_s": result.time_s}}
         self._planned, self._result, self._final = planned, result, final
-        return GuidedStep(waypoints, steps, period, record, int(result.failures), t_plan,
+        # A split made by the fallback is a recovered failure of the exact solver.
+        failures = int(result.failures) + counts["assignment_fallbacks"]
+        return GuidedStep(waypoints, steps, period, record, failures, t_plan,
                           t_waypoints)
 
     def observe(self, positions) -> int:                              # line 10: EstGMM

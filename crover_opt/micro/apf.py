@@ -199,7 +199,8 @@ def repulsive_gradient(positions, radius: float, obstacles, cfg: APFConfig, *,
 
 
 def transport_targets(positions, source: GaussianMixture, target: GaussianMixture,
-                      coupling: np.ndarray, *, max_offset: float = 2.0) -> np.ndarray:
+                      coupling: np.ndarray, *, max_offset: float = 2.0,
+                      counts: dict | None = None) -> np.ndarray:
     """Where each robot goes when ``source`` is transported to ``target`` by ``coupling``.
 
     The interpolated GMMs of section IV-A follow the W2 geodesic of each pair ``(i, j)``
@@ -211,6 +212,9 @@ def transport_targets(positions, source: GaussianMixture, target: GaussianMixtur
     (:func:`quota_assignment`), so that each pair gets its share of the swarm.  Offsets beyond
     ``max_offset`` standard deviations of their component are shortened to it: a robot that
     fell behind is led back into its component rather than kept behind.
+
+    ``counts``, if given, has its ``"assignment_fallbacks"`` entry raised by the splits
+    :func:`quota_assignment` had to make by its fallback.
 
     Returns ``(N, 2)`` end points.
     """
@@ -245,12 +249,12 @@ def transport_targets(positions, source: GaussianMixture, target: GaussianMixtur
         rest = len(robots) - quota.sum()
         quota[np.argsort(-(share - quota), kind="stable")[:rest]] += 1
         travel = np.sum((ends - x[robots][None]) ** 2, axis=2).T            # (robots, pairs)
-        pair = quota_assignment(travel, quota)
+        pair = quota_assignment(travel, quota, counts=counts)
         out[robots] = ends[pair, np.arange(len(robots))]
     return out
 
 
-def quota_assignment(cost, quota) -> np.ndarray:
+def quota_assignment(cost, quota, *, counts: dict | None = None) -> np.ndarray:
     """The least-cost split of ``n`` robots among ``k`` groups of given sizes: ``group``
     ``(n,)`` minimising ``sum_r cost[r, group[r]]`` with ``quota[a]`` robots in group ``a``
     (``sum(quota) == n``).
@@ -265,6 +269,11 @@ def quota_assignment(cost, quota) -> np.ndarray:
     addition keeps the partial assignment optimal for its group sizes (the Hungarian
     method's invariant), so the result is an exact optimum; O(n k^2 log n + n k^3) time,
     O(n k^2) memory.
+
+    Recovery: should a path not close (a cycle of moves whose gain the rounding tolerance
+    misjudges; not met in the tests), the split is made by ``linear_sum_assignment`` on the
+    ``n x n`` slot matrix (the same optimum, slower) and ``counts["assignment_fallbacks"]``
+    is raised by one when ``counts`` is given.
     """
     cost = np.ascontiguousarray(cost, dtype=float)
     quota = np.asarray(quota, dtype=np.int64)
@@ -281,6 +290,8 @@ def quota_assignment(cost, quota) -> np.ndarray:
     group = _successive_shortest_paths(cost, quota, order, rank)
     if np.any(group < 0):   # a cycle of moves (not met in the tests): the slot assignment
         from scipy.optimize import linear_sum_assignment
+        if counts is not None:
+            counts["assignment_fallbacks"] = counts.get("assignment_fallbacks", 0) + 1
         slot_group = np.repeat(np.arange(k), quota)
         slots, who = linear_sum_assignment(cost[:, slot_group].T)
         group = np.empty(n, dtype=np.int64)

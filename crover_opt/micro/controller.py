@@ -288,7 +288,7 @@ class SwarmController:
                 x, u, self.model, radius=self.safe_radius,
                 obstacles=(walls.owner[:n_walls], walls.normal[:n_walls],
                            walls.offset[:n_walls]), pairs=close,
-                pair_margin=self.pair_margin)
+                pair_margin=self.pair_margin, altitude_band=self.cfg.dmpc.altitude_band)
             failed |= empty
             report.filtered = int(changed.sum())
             # The next plan starts from the applied input.

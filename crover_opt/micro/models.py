@@ -38,6 +38,15 @@ SPEED_SIDES = 8
 SPEED_MARGIN = 0.01
 
 
+# CasADi's symbolic layer and its matrices are not thread-safe (casadi/casadi#1355, #3518):
+# two runs of one process (a Dask worker with two threads, or a sweep's in-process cluster)
+# that built their NLPs at once crashed in ``Opti.to_function`` (a segmentation fault, make
+# test at 861f77d). Every construction of CasADi expressions and functions, and every call
+# from Python (which turns numpy arrays into CasADi matrices), holds this lock; uncontended
+# (one run per process, the sweeps' default) it costs a lock's acquire.
+CASADI_LOCK = threading.RLock()
+
+
 # The quadrotor's braking law (RobotModel.braking_input), used by the first-move filter's
 # braking continuation: a time constant of the velocity (s), the share of the tilt bound
 # it may use (the rest is room for the attitude's lag), and the attitude's time constant
@@ -188,8 +197,10 @@ class RobotModel:
         """A state feedback that brings a robot with a velocity state to rest where it is
         (``(R, n_x) -> (R, n_u)``): the quadrotor tilts against its horizontal velocity
         (deceleration ``|v| / BRAKE_TIME``, at most ``BRAKE_TILT`` of its tilt bound) at
-        its body-rate bound, and holds its altitude.  Small-angle attitude: the
-        horizontal acceleration is ``g (theta, -phi)`` in the yaw frame."""
+        its body-rate bound, and holds its altitude, critically damped (time constant
+        ``BRAKE_TIME``): damped at 0.5 the hold overshot, and a braking continuation
+        that leaves the DMPC's altitude band is refused by the filter.  Small-angle
+        attitude: the horizontal acceleration is ``g (theta, -phi)`` in the yaw frame."""
         if self.capabilities.velocity_index is None:
             raise NotImplementedError(f"{self.name} has no velocity state to brake")
         x = np.atleast_2d(np.asarray(states, dtype=float))
@@ -208,7 +219,8 @@ class RobotModel:
         u = np.zeros((len(x), self.n_u))
         u[:, 1] = np.clip((phi_d - x[:, 6]) / BRAKE_ATTITUDE_TIME, -rate, rate)
         u[:, 2] = np.clip((theta_d - x[:, 7]) / BRAKE_ATTITUDE_TIME, -rate, rate)
-        lift = g - (x[:, alt] - prm["altitude"]) / BRAKE_TIME ** 2 - x[:, alt + 3] / BRAKE_TIME
+        height, climb = x[:, alt] - prm["altitude"], x[:, alt + 3]
+        lift = g - height / BRAKE_TIME ** 2 - 2.0 * climb / BRAKE_TIME
         u[:, 0] = np.clip(mass * lift / (np.cos(x[:, 6]) * np.cos(x[:, 7])), 0.0,
                           prm["thrust_max"])
         return u
@@ -227,15 +239,6 @@ class RobotModel:
             with CASADI_LOCK:
                 xs.append(np.asarray(self.step(xs[-1], u)).ravel())
         return np.array(xs)
-
-
-# CasADi's symbolic layer and its matrices are not thread-safe (casadi/casadi#1355, #3518):
-# two runs of one process (a Dask worker with two threads, or a sweep's in-process cluster)
-# that built their NLPs at once crashed in ``Opti.to_function`` (a segmentation fault, make
-# test at 861f77d). Every construction of CasADi expressions and functions, and every call
-# from Python (which turns numpy arrays into CasADi matrices), holds this lock; uncontended
-# (one run per process, the sweeps' default) it costs a lock's acquire.
-CASADI_LOCK = threading.RLock()
 
 
 def _discretise(x, u, xdot, dt: float, substeps: int):

@@ -259,7 +259,8 @@ def filter_by_speed_scaling(states, inputs, model, *, radius: float, obstacles=N
 
 
 def filter_by_braking(states, inputs, model, *, radius: float, obstacles=None, pairs=None,
-                      pair_margin: float = 0.0, steps: int = 10, blends=None):
+                      pair_margin: float = 0.0, steps: int = 10, blends=None,
+                      altitude_band: float | None = None):
     """A robot that cannot stop in one step (the quadrotor): the planned input, or the
     least blend of it toward :meth:`~crover_opt.micro.models.RobotModel.braking_input`,
     whose exact first move AND the braking continuation after it (``steps`` steps of the
@@ -268,7 +269,11 @@ def filter_by_braking(states, inputs, model, *, radius: float, obstacles=None, p
     move at most ``v_max dt`` and the horizontal velocity state at most ``v_max``.  (A
     blend of two inputs that each keep ``v_max`` need not: thrust and body rates act on
     the velocity through the attitude, so the blend's tilt can overshoot both; measured on
-    uav_lab with the exact DMPC, 0.3005 m/s against v_max 0.3.)
+    uav_lab with the exact DMPC, 0.3005 m/s against v_max 0.3.)  With ``altitude_band``
+    (the DMPC's, for a model with a tracked altitude) every step also keeps the altitude
+    within the band of the flight altitude, or no farther from it than the robot is now:
+    the braking law's altitude hold is damped at 0.5 and overshoots, so a blend taken
+    without this check left the band by 1.6 mm (uav_lab, exact DMPC).
 
     Recursive: when this step's candidate passes, the next step's full brake repeats the
     continuation already checked (one step longer, at rest by then: the law stops the
@@ -291,6 +296,12 @@ def filter_by_braking(states, inputs, model, *, radius: float, obstacles=None, p
     cur = np.repeat(x, nb, axis=0)
     start = cur[:, :2].copy()
     vi = model.capabilities.velocity_index
+    alt = model.capabilities.altitude_index
+    if altitude_band is not None and alt is not None:
+        height_room = np.repeat(np.maximum(altitude_band,
+                                           np.abs(x[:, alt] - model.altitude)), nb)
+    else:
+        height_room = None
     ok = np.ones((r, nb), dtype=bool)
     for k in range(steps):
         before = cur[:, :2]
@@ -303,6 +314,9 @@ def filter_by_braking(states, inputs, model, *, radius: float, obstacles=None, p
             if vi is not None:
                 fast |= np.linalg.norm(cur[:, vi:vi + 2], axis=1) > model.v_max
             ok &= ~fast.reshape(r, nb)
+        if height_room is not None:
+            off = np.abs(cur[:, alt] - model.altitude) > height_room + 1e-12
+            ok &= ~off.reshape(r, nb)
     first = np.argmax(ok, axis=1)
     feasible = ok.any(axis=1)
     first[~feasible] = nb - 1

@@ -231,9 +231,7 @@ def planned_mass_near(record: RunRecord, obstacles, distance: float = NEAR_OBSTA
     rng = np.random.default_rng(PLAN_DRAW_SEED)
     near = []
     for planned in plans:
-        gmm = GaussianMixture(np.asarray(planned["weights"], float),
-                              np.asarray(planned["means"], float),
-                              np.asarray(planned["covariances"], float))
+        gmm = GaussianMixture.from_dict(planned)
         near.append(near_obstacle_hits(gmm, obstacles, rng, distance=distance))
     hits = np.concatenate(near)
     p = float(hits.mean())

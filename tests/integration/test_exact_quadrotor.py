@@ -36,14 +36,6 @@ from .test_bounds import ROUNDING, _check_bounds
 ALTITUDE_SLACK = 0.01
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known defect since fc75468: the altitude leaves the band by 1.6 mm (0.0616 m from the "
-    "flight altitude against band 0.05 + slack 0.01). The braking filter now blends toward "
-    "the braking law wherever a plan would break v_max, and the law's altitude hold is "
-    "damped at 0.5, so it overshoots; a critically damped hold keeps the band but made "
-    "the run slower (t_dest 22.26 s against 17.63 s; docs/design-notes.md, 'The braking "
-    "filter keeps v_max'). No contact and the speed from positions within v_max (the "
-    "checks before it)."))
 @pytest.mark.slow
 def test_uav_lab_exact_dmpc_keeps_bounds_and_altitude(tmp_path, monkeypatch):
     states, inputs = [], []

@@ -145,6 +145,26 @@ def test_quota_assignment_matches_the_slot_assignment_on_travel():
     np.testing.assert_array_equal(quota_assignment(cost, quota), reference)
 
 
+def test_quota_assignment_fallback_is_counted_and_exact(monkeypatch):
+    """A path search that does not close (forced here) falls back to the slot assignment,
+    which gives the same optimum, and the fallback is counted."""
+    from crover_opt.micro import apf
+
+    rng = np.random.default_rng(11)
+    cost = rng.normal(size=(40, 4)) ** 2
+    quota = np.array([10, 5, 20, 5])
+    exact = quota_assignment(cost, quota)
+    monkeypatch.setattr(apf, "_successive_shortest_paths",
+                        lambda cost, *args: np.full(len(cost), -1, dtype=np.int64))
+    counts = {}
+    group = quota_assignment(cost, quota, counts=counts)
+    assert counts == {"assignment_fallbacks": 1}
+    np.testing.assert_array_equal(np.bincount(group, minlength=4), quota)
+    best, _ = _slot_assignment_cost(cost, quota)
+    assert cost[np.arange(40), group].sum() == pytest.approx(best, rel=1e-12)
+    assert cost[np.arange(40), exact].sum() == pytest.approx(best, rel=1e-12)
+
+
 def test_quota_assignment_checks_the_quota():
     with pytest.raises(ValueError, match="summing to 3"):
         quota_assignment(np.zeros((3, 2)), [1, 1])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -252,3 +254,16 @@ def test_merged_small_applies_the_weight_floor_before_the_cap():
     np.testing.assert_allclose(two.weights, [0.5, 0.5])
     with pytest.raises(ValueError, match="max_components"):
         gmm.merged_small(0.0, max_components=0)
+
+
+def test_from_dict_inverts_to_dict_and_checks_the_record():
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(3, 2, 2))
+    gmm = GaussianMixture(np.array([0.2, 0.5, 0.3]), rng.normal(size=(3, 2)),
+                          a @ a.transpose(0, 2, 1) + np.eye(2))
+    back = GaussianMixture.from_dict(json.loads(json.dumps(gmm.to_dict())))
+    np.testing.assert_array_equal(back.weights, gmm.weights)
+    np.testing.assert_array_equal(back.means, gmm.means)
+    np.testing.assert_array_equal(back.covariances, gmm.covariances)
+    with pytest.raises(ValueError, match="covariances"):
+        GaussianMixture.from_dict({"weights": [1.0], "means": [[0.0, 0.0]]})

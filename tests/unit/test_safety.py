@@ -208,3 +208,46 @@ def test_quadrotor_braking_filter_keeps_v_max(walls):
         assert np.linalg.norm(nxt[3:5]) <= quad.v_max + 1e-12
         x = nxt
     assert x[0] > 0.5 * quad.v_max * 30 * quad.dt        # it kept flying, not hovering
+
+
+def test_quadrotor_braking_filter_keeps_the_altitude_band():
+    """A quadrotor whose plan is 'full thrust' (climbs out of the DMPC's altitude band):
+    with the band given, every state the filter lets it reach stays within the band of
+    the flight altitude, on the exact motion; without it the same plan leaves the band
+    (the check is what keeps it, not the plan)."""
+    from crover_opt.micro.dmpc import DMPCConfig
+    from crover_opt.micro.safety import filter_by_braking
+
+    quad = model_for_robot(load_robot("quadrotor"), dt=0.1)
+    band = DMPCConfig().altitude_band
+    climb = quad.hover_input()
+    climb[0] = quad.params["thrust_max"]
+    heights = {}
+    for keep in (True, False):
+        x = quad.initial_state([0.0, 0.0])
+        worst = 0.0
+        for _ in range(40):
+            out, _, _ = filter_by_braking(x[None], climb[None], quad, radius=quad.radius,
+                                          altitude_band=band if keep else None)
+            x = np.asarray(quad.step(x, out[0])).ravel()
+            worst = max(worst, abs(x[2] - quad.altitude))
+        heights[keep] = worst
+    assert heights[False] > band                    # the plan alone leaves the band
+    assert heights[True] <= band + 1e-12
+
+
+def test_quadrotor_braking_law_holds_the_altitude_without_overshoot():
+    """The braking law's altitude hold is critically damped: from a climb rate at the
+    flight altitude the height rises once and returns without crossing below it (damped
+    at 0.5, it overshot)."""
+    quad = model_for_robot(load_robot("quadrotor"), dt=0.1)
+    x = quad.initial_state([0.0, 0.0])
+    x[5] = 0.2                                      # climbing at 0.2 m/s
+    heights = []
+    for _ in range(60):
+        x = np.asarray(quad.step(x, quad.braking_input(x[None])[0])).ravel()
+        heights.append(x[2] - quad.altitude)
+    heights = np.array(heights)
+    assert heights.max() > 0.0
+    assert heights.min() >= -1e-3 * heights.max()   # no swing through the altitude
+    assert abs(heights[-1]) < 0.1 * heights.max()   # and it settles
