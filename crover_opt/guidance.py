@@ -42,7 +42,9 @@ class GuidedStep:
     steps : controller steps of this macro step
     period : seconds between waypoints
     record : the step's entry of plan.json (or None)
-    failures : solver failures of the planning, counted in ``solver_failures``
+    failures : solver failures of the planning and of the waypoints' split among transport
+        pairs (:func:`~crover_opt.micro.apf.quota_assignment`'s fallback), recovered and
+        counted in ``solver_failures``
     t_plan, t_waypoints : wall seconds of the planning (t_p) and of the waypoints (t_c)
     """
 

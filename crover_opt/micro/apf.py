@@ -271,9 +271,10 @@ def quota_assignment(cost, quota, *, counts: dict | None = None) -> np.ndarray:
     O(n k^2) memory.
 
     Recovery: should a path not close (a cycle of moves whose gain the rounding tolerance
-    misjudges; not met in the tests), the split is made by ``linear_sum_assignment`` on the
-    ``n x n`` slot matrix (the same optimum, slower) and ``counts["assignment_fallbacks"]``
-    is raised by one when ``counts`` is given.
+    misjudges; not met in any real run, forced in ``tests/unit/test_apf.py``), the split
+    is made by ``linear_sum_assignment`` on the ``n x n`` slot matrix (the same optimum,
+    slower) and ``counts["assignment_fallbacks"]`` is raised by one when ``counts`` is
+    given.
     """
     cost = np.ascontiguousarray(cost, dtype=float)
     quota = np.asarray(quota, dtype=np.int64)
@@ -288,7 +289,7 @@ def quota_assignment(cost, quota, *, counts: dict | None = None) -> np.ndarray:
     rank = np.empty_like(order)
     np.put_along_axis(rank, order, np.arange(n)[None, None, :], axis=2)
     group = _successive_shortest_paths(cost, quota, order, rank)
-    if np.any(group < 0):   # a cycle of moves (not met in the tests): the slot assignment
+    if np.any(group < 0):   # a path did not close (not met in a real run): slot assignment
         from scipy.optimize import linear_sum_assignment
         if counts is not None:
             counts["assignment_fallbacks"] = counts.get("assignment_fallbacks", 0) + 1

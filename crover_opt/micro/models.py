@@ -48,9 +48,10 @@ CASADI_LOCK = threading.RLock()
 
 
 # The quadrotor's braking law (RobotModel.braking_input), used by the first-move filter's
-# braking continuation: a time constant of the velocity (s), the share of the tilt bound
-# it may use (the rest is room for the attitude's lag), and the attitude's time constant
-# (s; one control step: the body rates saturate at rate_max for tilts of 0.3 rad and more).
+# braking continuation: a time constant of the velocity and of the (critically damped)
+# altitude hold (s), the share of the tilt bound it may use (the rest is room for the
+# attitude's lag), and the attitude's time constant (s; one control step: the body rates
+# saturate at rate_max for tilts of 0.3 rad and more).
 BRAKE_TIME = 0.3
 BRAKE_TILT = 0.8
 BRAKE_ATTITUDE_TIME = 0.1

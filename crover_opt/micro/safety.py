@@ -127,7 +127,14 @@ def filter_first_move(states, inputs, model, *, radius: float, orca=None, obstac
         obstacle rows come already tightened (their offsets)
     previous, speed_step : the speeds applied last step (R,) and the largest change per
         step (``a_max dt``): the speed stays within it wherever that still leaves a speed
-        that keeps the hard rows (safety first: otherwise the hard interval alone)
+        that keeps the hard rows (safety first: otherwise the hard interval alone).  With
+        them, the speed also keeps room to stop within ``a_max`` before an obstacle row:
+        the move plus the braking distance after it (:func:`stopping_distance`, on along
+        the move's direction) keeps the row, where some speed within ``a_max dt`` of the
+        last one allows it (:func:`_stopping_interval`).  Without that room a robot that
+        reversed toward a wall with 0.17 mm left had to jump from -0.066 to -0.002 m/s
+        (ddr_lab, exact DMPC, 8 macro steps: a_max dt 0.05 m/s).  Pair rows get no such
+        room: their neighbours move, so it would guarantee nothing there.
 
     Returns
     -------
@@ -147,10 +154,26 @@ def filter_first_move(states, inputs, model, *, radius: float, orca=None, obstac
     v_max = model.input_upper[0]
 
     owner, normal, room = _hard_rows(p0, obstacles, pairs, radius, pair_margin)
-    a_h, c_h = _padded(owner, np.einsum("ki,ki->k", normal, d[owner]), room, r)
+    rows_a = np.einsum("ki,ki->k", normal, d[owner])
+    a_h, c_h = _padded(owner, rows_a, room, r)
     lo_h, hi_h, ok_h = _interval(a_h, c_h, v_max)
     if previous is not None and np.isfinite(speed_step):
-        lo_h, hi_h = _within_step(lo_h, hi_h, ok_h, np.asarray(previous, float), speed_step)
+        previous = np.asarray(previous, float)
+        n_walls = 0 if obstacles is None else len(obstacles[0])   # _hard_rows' first rows
+        a_w, c_w = _padded(owner[:n_walls], rows_a[:n_walls], room[:n_walls], r)
+        lo_m, hi_m = _stopping_interval(a_w, c_w, np.linalg.norm(d, axis=1), v_max,
+                                        speed_step, dt)
+        lo_m, hi_m = np.maximum(lo_m, lo_h), np.minimum(hi_m, hi_h)
+        # the speeds within a_max dt of the last one: with room to stop if possible, else
+        # keeping the hard rows only, else (safety first) the hard interval alone
+        lo_s, hi_s = _within_step(lo_h, hi_h, ok_h, previous, speed_step)
+        lo_g, hi_g = np.maximum(lo_m, previous - speed_step), \
+            np.minimum(hi_m, previous + speed_step)
+        # (the bisection's ends lie up to 1e-13 m/s inside the true ones: a window that
+        # meets the room only at its edge, e.g. braking by exactly a_max dt, is kept)
+        hi_g = np.where(lo_g <= hi_g + 1e-9, np.maximum(hi_g, np.minimum(lo_g, hi_h)), hi_g)
+        room_ok = ok_h & (lo_g <= hi_g)
+        lo_h, hi_h = np.where(room_ok, lo_g, lo_s), np.where(room_ok, hi_g, hi_s)
 
     planned = u[:, 0].copy()
     speed = np.clip(planned, lo_h, hi_h)
@@ -196,6 +219,42 @@ def stopping_distance(speed, speed_step: float, dt: float):
     v = np.abs(np.asarray(speed, dtype=float))
     n = np.floor(v / speed_step)                       # braking steps with a positive speed
     return dt * (n * v - speed_step * n * (n + 1) / 2)
+
+
+def _stopping_interval(a, c, unit_length, v_max: float, speed_step: float, dt: float,
+                       iterations: int = 40):
+    """Per robot the speeds ``v`` whose move and braking afterwards keep the rows
+    ``a v <= c`` (``(R, m)``; ``a`` per unit of speed, a move of ``unit_length`` m per
+    unit): ``a (v + sign(v) stopping_distance(v) / unit_length) <= c``, the braking path
+    taken on along the move's direction.  The left side is monotone in ``v`` for each row,
+    so the set is an interval ``[lo, hi]`` (containing 0 where every ``c >= 0``): its
+    ends by bisection on the braking-extended move.  Returns ``(lo, hi)`` in
+    ``[-v_max, v_max]``."""
+    tiny = 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = c / a
+    reach_up = np.where(a > tiny, ratio, np.inf).min(axis=1, initial=np.inf)
+    reach_down = -np.where(a < -tiny, ratio, -np.inf).max(axis=1, initial=-np.inf)
+    length = np.maximum(np.asarray(unit_length, float), tiny)
+
+    def extended(v, length):  # v >= 0: the move plus the braking path, per unit length
+        return v + stopping_distance(v, speed_step, dt) / length
+
+    def largest(reach):       # the largest v in [0, v_max] with extended(v) <= reach
+        # (to the rounding of the sums: a speed exactly at the limit, e.g. the previous
+        # one less a_max dt, must fit)
+        reach = reach + 1e-12 * (1.0 + np.abs(reach))
+        out = np.full(len(reach), float(v_max))
+        near = np.nonzero(extended(out, length) > reach)[0]  # only robots in braking reach
+        lo, hi = np.zeros(len(near)), np.full(len(near), float(v_max))
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            fits = extended(mid, length[near]) <= reach[near]
+            lo, hi = np.where(fits, mid, lo), np.where(fits, hi, mid)
+        out[near] = lo
+        return out
+
+    return -largest(reach_down), largest(reach_up)
 
 
 def _within_step(lo, hi, ok, previous, step):
@@ -270,15 +329,22 @@ def filter_by_braking(states, inputs, model, *, radius: float, obstacles=None, p
     blend of two inputs that each keep ``v_max`` need not: thrust and body rates act on
     the velocity through the attitude, so the blend's tilt can overshoot both; measured on
     uav_lab with the exact DMPC, 0.3005 m/s against v_max 0.3.)  With ``altitude_band``
-    (the DMPC's, for a model with a tracked altitude) every step also keeps the altitude
-    within the band of the flight altitude, or no farther from it than the robot is now:
-    the braking law's altitude hold is damped at 0.5 and overshoots, so a blend taken
-    without this check left the band by 1.6 mm (uav_lab, exact DMPC).
+    (the DMPC's, for a model with a tracked altitude) every step of the first move and
+    the continuation also keeps the altitude within the band of the flight altitude, or,
+    for a robot outside it or climbing too fast to stop inside it, no farther from the
+    flight altitude than the robot is now or than the full brake takes it (as the
+    polytopes are relaxed to "no closer"), so the full brake always passes this check.
+    Before session 20 the braking law's altitude hold was damped at 0.5 and overshot, and
+    the filter did not look at the altitude: a blend left the band by 1.6 mm (uav_lab,
+    exact DMPC).
 
     Recursive: when this step's candidate passes, the next step's full brake repeats the
     continuation already checked (one step longer, at rest by then: the law stops the
     quadrotor from v_max within about a second), so a robot that passed can always pass
-    again while its rows stay (obstacles).  All candidates of all robots are simulated in
+    again while its rows stay (obstacles).  The same holds for the altitude band for a
+    robot inside it: the law's critically damped hold has one extremum and then decays,
+    so the step added at the end stays inside.  (Both assume the realised step is the
+    model's, as it is in the simulation.)  All candidates of all robots are simulated in
     one mapped call per step.
 
     Returns ``(inputs, changed, infeasible)`` like :func:`filter_first_move`
@@ -287,8 +353,10 @@ def filter_by_braking(states, inputs, model, *, radius: float, obstacles=None, p
     blends = np.linspace(0.0, 1.0, 5) if blends is None else np.asarray(blends)
     x, u, (owner, normal, room), untouched = _candidates_setup(states, inputs, obstacles,
                                                                pairs, radius, pair_margin)
-    if untouched is not None and not np.isfinite(model.v_max):
-        return untouched                # no rows and no speed bound: nothing to keep
+    alt = model.capabilities.altitude_index
+    keeps_band = altitude_band is not None and alt is not None
+    if untouched is not None and not np.isfinite(model.v_max) and not keeps_band:
+        return untouched                # no rows and no bound: nothing to keep
     r, nb = len(x), len(blends)
     brake = model.braking_input(x)
     lam = np.tile(blends, r)[:, None]
@@ -296,12 +364,8 @@ def filter_by_braking(states, inputs, model, *, radius: float, obstacles=None, p
     cur = np.repeat(x, nb, axis=0)
     start = cur[:, :2].copy()
     vi = model.capabilities.velocity_index
-    alt = model.capabilities.altitude_index
-    if altitude_band is not None and alt is not None:
-        height_room = np.repeat(np.maximum(altitude_band,
-                                           np.abs(x[:, alt] - model.altitude)), nb)
-    else:
-        height_room = None
+    if keeps_band:   # the farthest from the flight altitude each candidate goes
+        height_peak = np.abs(cur[:, alt] - model.altitude)
     ok = np.ones((r, nb), dtype=bool)
     for k in range(steps):
         before = cur[:, :2]
@@ -314,9 +378,13 @@ def filter_by_braking(states, inputs, model, *, radius: float, obstacles=None, p
             if vi is not None:
                 fast |= np.linalg.norm(cur[:, vi:vi + 2], axis=1) > model.v_max
             ok &= ~fast.reshape(r, nb)
-        if height_room is not None:
-            off = np.abs(cur[:, alt] - model.altitude) > height_room + 1e-12
-            ok &= ~off.reshape(r, nb)
+        if keeps_band:
+            height_peak = np.maximum(height_peak, np.abs(cur[:, alt] - model.altitude))
+    if keeps_band:
+        peak = height_peak.reshape(r, nb)
+        # the band, or what the robot now is / the full brake (the last blend) reaches
+        height_room = np.maximum(altitude_band, peak[:, -1])
+        ok &= peak <= height_room[:, None] + 1e-12
     first = np.argmax(ok, axis=1)
     feasible = ok.any(axis=1)
     first[~feasible] = nb - 1

@@ -113,6 +113,7 @@ class Tally:
     inaccurate: int = 0                # fast DMPC answers beyond tolerance (then filtered)
     filtered: int = 0                  # robot-steps whose move the safety filter changed
     recoveries: int = 0                # reversing manoeuvres of stuck Ackermann cars
+    accel_breaks: int = 0              # robot-steps whose speed changed beyond a_max dt
     turns: int = 0                     # lone robots at rest that turned on the spot
     macro_steps: int = 0
     control_steps: int = 0
@@ -147,6 +148,7 @@ class Tally:
         self.inaccurate += report.inaccurate
         self.filtered += report.filtered
         self.recoveries += report.recoveries
+        self.accel_breaks += report.accel_breaks
         self.turns += report.turns
 
 

@@ -200,6 +200,9 @@ def run_metrics(run, origin: dict | None = None) -> dict:
         "filtered_moves": int(tally.filtered),
         "recoveries": int(tally.recoveries),
         "turns_on_the_spot": int(tally.turns),
+        # robot-steps at which the first-move filter changed the speed by more than
+        # a_max dt to keep a hard row (safety first): the speed bound's breaks
+        "accel_breaks": int(tally.accel_breaks),
         "stuck_robots": int(run.stuck.sum()),
         "estgmm_outliers_max": int(max(tally.outliers, default=0)),
         "estgmm_outliers_last": int(tally.outliers[-1]) if tally.outliers else 0,

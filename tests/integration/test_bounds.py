@@ -5,6 +5,8 @@ along the path at most a_max dt, and no contact."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -36,6 +38,8 @@ def _check_bounds(out, scenario_name):
         chord = robot.v_max * np.abs(turn).max() ** 2 / 24
         assert np.abs(np.diff(speed, axis=0)).max() <= robot.params["a_max"] * dt + \
             chord + ROUNDING
+        # and the controller counted no break of it (its own applied speeds)
+        assert json.loads((out / "metrics.json").read_text())["accel_breaks"] == 0
 
 
 def _run(tmp_path, scenario, macro_steps, controller="auto"):

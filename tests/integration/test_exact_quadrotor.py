@@ -15,8 +15,9 @@ DMPC's altitude").
 
 Speed: a blend of the plan toward the braking law overshot v_max (0.3005 m/s) until the
 braking filter checked the speed of every candidate move and of its continuation
-(``micro.safety.filter_by_braking``).  Since then the altitude leaves its band by 1.6 mm
-(the strict xfail below)."""
+(``micro.safety.filter_by_braking``).  From then on the altitude left its band by 1.6 mm
+(a strict xfail until session 20): the braking law's altitude hold, damped at 0.5,
+overshot.  Now the hold is critically damped and the filter keeps the band too."""
 
 from __future__ import annotations
 
@@ -30,10 +31,11 @@ from crover_opt.scenario import load_scenario
 
 from .test_bounds import ROUNDING, _check_bounds
 
-# The altitude band is a soft row of the NLP (priced above the collision rows): the
-# simulated altitude stays inside it up to the braking filter's blends (measured: 0.550 to
-# 0.650 m in the first 3 macro steps, 0.543 to 0.650 m over the whole run).
-ALTITUDE_SLACK = 0.01
+# The altitude band is a soft row of the NLP (priced above the collision rows), and the
+# braking filter refuses blends whose move or continuation leaves it: the simulated
+# altitude stays inside it up to Ipopt's tolerance (measured at 79693b7+: 0.550 to 0.6476
+# m in the first 3 macro steps, largest offset 0.05 - 3e-12 m; before, 0.0616 m).
+ALTITUDE_SLACK = 1e-6
 
 
 @pytest.mark.slow

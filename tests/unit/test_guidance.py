@@ -81,3 +81,31 @@ def test_routing_can_be_switched_off(blocked_step):
     step = other.step(p, 0)
     assert step.record["blocked"] == 0
     assert step.record["stragglers"] == (state.mahalanobis(p).min(axis=1) > 3.0).sum()
+
+
+def test_assignment_fallbacks_reach_the_record_and_the_failures(monkeypatch):
+    """A split among transport pairs made by quota_assignment's fallback (forced: the
+    exact path search returns 'not closed') is counted in the step's plan.json entry and
+    in its recovered failures; a normal step counts none."""
+    from crover_opt.micro import apf
+
+    sc = load_scenario("scenario1", robots=50)
+    model = model_for_robot(sc.swarm.robot, dt=sc.controller.dt)
+    guidance = GMMGuidance(MacroPlanner(sc), model, GuidanceConfig())
+    p = sc.start_positions[:, :2].copy()
+    guidance.start(p)
+    state = guidance.state
+    normal = guidance.step(p, 0)
+    assert normal.record["assignment_fallbacks"] == 0
+    guidance.state = state
+    splits = []
+
+    def failing(cost, *args):
+        splits.append(len(cost))
+        return np.full(len(cost), -1, dtype=np.int64)
+
+    monkeypatch.setattr(apf, "_successive_shortest_paths", failing)
+    forced = guidance.step(p, 0)
+    assert forced.record["assignment_fallbacks"] == len(splits) > 0
+    assert forced.failures == normal.failures + len(splits)
+    np.testing.assert_allclose(forced.waypoints, normal.waypoints, atol=1e-9)

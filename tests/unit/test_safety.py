@@ -251,3 +251,75 @@ def test_quadrotor_braking_law_holds_the_altitude_without_overshoot():
     assert heights.max() > 0.0
     assert heights.min() >= -1e-3 * heights.max()   # no swing through the altitude
     assert abs(heights[-1]) < 0.1 * heights.max()   # and it settles
+
+
+def test_quadrotor_braking_filter_band_for_a_robot_outside_it():
+    """Two quadrotors in one call: one at the flight altitude, one above the band and
+    climbing, both planning full thrust.  The batch answers as each robot alone (the
+    candidates' layout), the robot outside the band is not left infeasible by the band
+    (the full brake always passes it), and its move goes no farther from the flight
+    altitude than the full brake's continuation would."""
+    from crover_opt.micro.dmpc import DMPCConfig
+    from crover_opt.micro.safety import filter_by_braking
+
+    quad = model_for_robot(load_robot("quadrotor"), dt=0.1)
+    band = DMPCConfig().altitude_band
+    inside = quad.initial_state([0.0, 0.0])
+    outside = quad.initial_state([3.0, 0.0])
+    outside[2] += band + 0.03
+    outside[5] = 0.3
+    x = np.stack([inside, outside])
+    climb = np.tile(quad.hover_input(), (2, 1))
+    climb[:, 0] = quad.params["thrust_max"]
+    out, _, infeasible = filter_by_braking(x, climb, quad, radius=quad.radius,
+                                           altitude_band=band)
+    for i in range(2):
+        alone, _, alone_infeasible = filter_by_braking(x[i:i + 1], climb[i:i + 1], quad,
+                                                       radius=quad.radius,
+                                                       altitude_band=band)
+        np.testing.assert_array_equal(out[i], alone[0])
+        assert infeasible[i] == alone_infeasible[0]
+    assert not infeasible.any()
+    brake_peak, b = 0.0, outside.copy()
+    for _ in range(10):
+        b = np.asarray(quad.step(b, quad.braking_input(b[None])[0])).ravel()
+        brake_peak = max(brake_peak, abs(b[2] - quad.altitude))
+    assert brake_peak > band                        # the brake itself cannot keep the band
+    moved = np.asarray(quad.step(outside, out[1])).ravel()
+    assert abs(moved[2] - quad.altitude) <= brake_peak + 1e-12
+    assert not np.array_equal(out[1], climb[1])     # the climb was not let through
+
+
+@pytest.mark.parametrize("backwards", [False, True])
+@pytest.mark.parametrize("gap", [0.0, 0.02, 0.3])
+def test_first_move_filter_brakes_within_a_max_before_a_wall(model, gap, backwards):
+    """A differential-drive robot at full speed toward a wall (forward, or reversing as on
+    ddr_lab), its plan always 'full speed on': the filter (previous speed, a_max dt) slows
+    it by at most a_max dt per step, it never crosses the wall, and it comes to rest,
+    from any gap that leaves its move and stopping distance.  Without the stopping room
+    it drove on at full speed to the last step and then had to jump (the old filter)."""
+    from crover_opt.micro.safety import stopping_distance
+
+    dmodel = model_for_robot(load_robot("ddr"), dt=0.1)               # ddr_lab's robot
+    step = dmodel.speed_step
+    v_max = dmodel.input_upper[0]
+    sign = -1.0 if backwards else 1.0
+    start_room = gap + v_max * dmodel.dt + stopping_distance(v_max, step, dmodel.dt)
+    x = np.array([[-start_room, 0.0, 0.0]])                # wall x <= 0, heading +x
+    wall = (np.array([0]), np.array([[sign, 0.0]]), np.array([0.0]))
+    if backwards:
+        x[0, 0] = start_room                               # wall -x <= 0 behind it
+    previous = np.array([sign * v_max])
+    speeds = []
+    for _ in range(int(start_room / (v_max * dmodel.dt)) + 15):
+        out, _, infeasible = filter_first_move(
+            x, np.array([[sign * v_max, 0.0]]), dmodel, radius=dmodel.radius,
+            obstacles=wall, previous=previous, speed_step=step)
+        assert not infeasible.any()
+        # to the rounding of positions and of the bisection (test_bounds' ROUNDING)
+        assert abs(out[0, 0] - previous[0]) <= step + 1e-9
+        x = _exact_move(dmodel, x, out)
+        assert sign * x[0, 0] <= 1e-12                    # on the wall's side
+        previous = out[:, 0]
+        speeds.append(out[0, 0])
+    assert abs(speeds[-1]) < 1e-9 and max(np.abs(speeds)) == pytest.approx(v_max)
