@@ -24,7 +24,7 @@ from crover_opt.gmm import GaussianMixture
 from crover_opt.macro.guidance import first_transport
 from crover_opt.macro.planner import MacroPlanner
 from crover_opt.reproduce.grid import FULL, Grid
-from crover_opt.reproduce.records import NEAR_OBSTACLE_M, near_obstacle_hits
+from crover_opt.reproduce.records import NEAR_OBSTACLE_M, near_obstacle_hits, plan_steps
 from crover_opt.scenario import load_scenario
 from crover_opt.sweep import load_sweep
 
@@ -60,7 +60,7 @@ def main(argv=None) -> None:
         for run in alpha_runs(robots):
             metrics = json.loads((run / "metrics.json").read_text())
             assert metrics["alpha"] == 0.05, run
-            steps = json.loads((run / "plan.json").read_text())["macro_steps"]
+            steps = plan_steps(run)
             for step in steps:
                 if not step.get("binding_cvar_rows"):
                     continue

@@ -27,13 +27,15 @@ from pathlib import Path
 
 import numpy as np
 
+from crover_opt.reproduce.records import plan_steps
+
 
 def _row(folder: Path) -> dict | None:
     metrics = json.loads((folder / "metrics.json").read_text())
     method = metrics.get("method")
     if method not in ("fc", "tube"):
         return None
-    steps = json.loads((folder / "plan.json").read_text())["macro_steps"]
+    steps = plan_steps(folder)
     late = steps[len(steps) // 2:]
     held = [s for s in late if s.get("held")]
     row = {"run": folder.name, "method": method, "ok": bool(metrics.get("success")),

@@ -19,13 +19,13 @@ component count.  Nothing is run; only the records are read.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
 from crover_opt.macro.discretization import gc_set_for_scenario
 from crover_opt.reproduce.grid import FULL, Grid
+from crover_opt.reproduce.records import plan_steps
 from crover_opt.scenario import load_scenario
 
 SIZES = (25, 50, 250, 500, 1000)
@@ -57,7 +57,7 @@ def main(argv=None) -> None:
         gc_means = gc_set_for_scenario(load_scenario(scenario, robots=25)).means
         for n in SIZES:
             folders = [args.runs / s.run_id for s in grid.comparison_cell(scenario, "crover", n)]
-            runs = [json.loads((f / "plan.json").read_text())["macro_steps"] for f in folders]
+            runs = [plan_steps(f) for f in folders]
             states = [s["state"] for steps in runs for s in steps]
             k = np.array([len(s["weights"]) for s in states])
             spread = np.mean([rms_spread(s) for s in states])

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crover_opt.reproduce.records import RunRecord, planned_mass_near
+from crover_opt.reproduce.records import RunRecord, plan_steps, planned_mass_near
 from crover_opt.runspec import RunSpec
 from crover_opt.scenario import load_scenario
 
@@ -37,7 +37,7 @@ def main(runs: Path) -> None:
                            ["min_dio_per_robot_m"], float) for f in folders)
         same = lo == hi
         diff = (lo - hi)[~same]
-        plans = [json.loads((f / "plan.json").read_text())["macro_steps"] for f in folders]
+        plans = [plan_steps(f) for f in folders]
         first = next((k for k, (a, b) in enumerate(zip(*plans, strict=False))
                       if a["planned"] != b["planned"]), None)
         gap = "different components"

@@ -33,9 +33,10 @@ def load_run(run: Path):
     """A finished run's ``(metrics, macro steps of plan.json, MacroPlanner)``."""
     from crover_opt import load_scenario
     from crover_opt.macro.planner import MacroPlanner
+    from crover_opt.reproduce.records import plan_steps
 
     metrics = json.loads((run / "metrics.json").read_text())
-    steps = json.loads((run / "plan.json").read_text())["macro_steps"]
+    steps = plan_steps(run)
     scenario = load_scenario(metrics["scenario"], robots=metrics["n_robots"],
                              alpha=metrics["alpha"], kappa=metrics["kappa"])
     return metrics, steps, MacroPlanner(scenario)

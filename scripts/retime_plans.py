@@ -31,12 +31,13 @@ import numpy as np
 
 from crover_opt.gmm import GaussianMixture
 from crover_opt.macro.planner import MacroPlanner
+from crover_opt.reproduce.records import plan_steps
 from crover_opt.scenario import load_scenario
 
 
-def recorded_states(plan: dict) -> list[GaussianMixture]:
+def recorded_states(steps: list) -> list[GaussianMixture]:
     """The mixture each macro step of ``plan.json`` started from."""
-    return [GaussianMixture.from_dict(step["state"]) for step in plan["macro_steps"]]
+    return [GaussianMixture.from_dict(step["state"]) for step in steps]
 
 
 class _Replay:
@@ -45,11 +46,11 @@ class _Replay:
     def __init__(self, run: Path):
         self.run = run
         self.metrics = json.loads((run / "metrics.json").read_text())
-        self.plan = json.loads((run / "plan.json").read_text())
+        self.steps = plan_steps(run)
         m = self.metrics
         self.scenario = load_scenario(m["scenario"], robots=m["n_robots"], seed=m["seed"],
                                       alpha=m["alpha"], kappa=m["kappa"])
-        self.states = recorded_states(self.plan)
+        self.states = recorded_states(self.steps)
         self.times: list[np.ndarray] = []
         self.iterations: list[list[int]] = []
 
@@ -66,7 +67,7 @@ class _Replay:
         self.iterations.append(iterations)
 
     def record(self) -> dict:
-        steps = self.plan["macro_steps"]
+        steps = self.steps
         return {
             "run": self.run.name,
             "commit": _commit(),
