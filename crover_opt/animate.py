@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .sim.record import plan_steps
 
 __all__ = ["RunFolder", "read_run_folder", "frame_rows", "plan_index", "animate_run"]
 
@@ -64,7 +65,7 @@ def read_run_folder(run_dir) -> RunFolder:
             positions = np.asarray(data["positions"], dtype=float)
             dt = float(data["dt"])
             radius = float(data["radius"])
-        plans = json.loads((run_dir / "plan.json").read_text())["macro_steps"]
+        plans = plan_steps(run_dir)
         metrics = json.loads((run_dir / "metrics.json").read_text())
     except (OSError, KeyError, ValueError, TypeError) as exc:
         raise InputError(f"{run_dir}: RUN_DIR: unreadable run files "

@@ -11,6 +11,7 @@ the target components, scipy.sparse.csgraph).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -109,6 +110,12 @@ class TransportGraph:
     target: GaussianMixture
     terminal_cost: np.ndarray
     obstacles: tuple
+
+    @cached_property
+    def target_edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The last hops into the target components (:func:`source_edges` of the target),
+        fixed with the graph: built once, not at every cost-to-go."""
+        return source_edges(self, self.target)
 
     def degree(self, nodes) -> np.ndarray:
         nodes = np.asarray(nodes)
@@ -227,7 +234,7 @@ def cost_to_go(graph: TransportGraph, *, node_cost=None, node_factor=None) -> np
     rows = np.repeat(np.arange(g), np.diff(graph.indptr))
     cols = graph.indices
     moving = rows != cols
-    t_indptr, t_cols, t_cost = source_edges(graph, graph.target)
+    t_indptr, t_cols, t_cost = graph.target_edges
     t_rows = np.repeat(np.arange(t), np.diff(t_indptr))
     w = graph.edge_cost[moving]
     if node_factor is not None:

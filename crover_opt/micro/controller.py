@@ -39,7 +39,13 @@ from .fast_dmpc import FastDMPC
 from .models import RobotModel
 from .orca import neighbour_pairs, orca_half_planes
 from .polytopes import obstacle_half_planes
-from .safety import filter_by_braking, filter_by_speed_scaling, filter_first_move, voronoi_rows
+from .safety import (
+    filter_by_braking,
+    filter_by_speed_scaling,
+    filter_first_move,
+    stopping_distance,
+    voronoi_rows,
+)
 
 __all__ = ["ControlConfig", "StepReport", "SwarmController", "NOISE_ROW_PROBABILITY",
            "noise_margins"]
@@ -118,6 +124,12 @@ class ControlConfig:
     # PC baseline: soft collision constraints, so robots may touch).
     hard_safety: bool = True
     soft_collision_weight: float | None = None
+    # Differential drive: keep room to stop within a_max on the robot's side of the gap to
+    # every neighbour too, not only before walls (``braking_pairs`` of
+    # micro.safety.filter_first_move), where the a_max window allows it.  Without it a
+    # robot in a crowd drives at full speed up to a neighbour's row and then has to drop
+    # its speed beyond a_max dt (scenario1, 1000 robots: 0.27 % of robot-steps).
+    pair_braking_room: bool = True
     # Deadlocks (a crowd whose members push at each other and stand still, each kept by
     # its hard rows): a robot that has stood still for ``blocked_after`` seconds while its
     # reference is ahead and a neighbour is in contact range keeps to the right for
@@ -183,6 +195,12 @@ class SwarmController:
         self.neighbour_reach = 2 * self.orca_radius + 2 * model.v_max * cfg.orca_tau
         # Pairs that can touch within one move (the filter's buffered-Voronoi rows).
         self.contact_reach = 2 * self.orca_radius + 2.5 * model.v_max * model.dt
+        # Pairs whose robots could meet within a move and the stopping distance each.
+        # (no a_max: no stopping distance, only the move)
+        stop = (float(stopping_distance(model.v_max, model.speed_step, model.dt))
+                if np.isfinite(model.speed_step) else 0.0)
+        self.braking_reach = max(self.contact_reach,
+                                 2 * self.orca_radius + 2 * (model.v_max * model.dt + stop))
         if solver == "fast":
             # No braking inside: for differential drive the first-move filter below makes
             # every answer safe; for the others the answer violating its rows least is
@@ -275,12 +293,15 @@ class SwarmController:
         if not self.cfg.hard_safety:
             pass
         elif caps.first_move_filter == "exact":
+            braking = (neighbour_pairs(p, self.braking_reach)
+                       if self.cfg.pair_braking_room and np.isfinite(self.model.speed_step)
+                       else None)
             u, changed, empty = filter_first_move(
                 x, u, self.model, radius=self.safe_radius,
                 orca=(planes.owner, planes.normal, planes.offset),
                 obstacles=(walls.owner, walls.normal, walls.offset), pairs=close,
                 pair_margin=self.pair_margin, previous=self._speed,
-                speed_step=self.model.speed_step)
+                speed_step=self.model.speed_step, braking_pairs=braking)
             failed |= empty
             report.filtered = int(changed.sum())
         elif caps.first_move_filter == "braking":

@@ -99,7 +99,7 @@ def _hard_rows(p0, obstacles, pairs, radius, margin=0.0):
 
 def filter_first_move(states, inputs, model, *, radius: float, orca=None, obstacles=None,
                       pairs=None, pair_margin: float = 0.0, previous=None,
-                      speed_step: float = np.inf, candidates: int = 41
+                      speed_step: float = np.inf, braking_pairs=None, candidates: int = 41
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Differential drive: the forward speeds nearest the planned ones that keep the rows.
 
@@ -133,8 +133,14 @@ def filter_first_move(states, inputs, model, *, radius: float, orca=None, obstac
         the move's direction) keeps the row, where some speed within ``a_max dt`` of the
         last one allows it (:func:`_stopping_interval`).  Without that room a robot that
         reversed toward a wall with 0.17 mm left had to jump from -0.066 to -0.002 m/s
-        (ddr_lab, exact DMPC, 8 macro steps: a_max dt 0.05 m/s).  Pair rows get no such
-        room: their neighbours move, so it would guarantee nothing there.
+        (ddr_lab, exact DMPC, 8 macro steps: a_max dt 0.05 m/s).
+    braking_pairs : ``(i, j)`` ordered pairs whose buffered-Voronoi rows also get the room
+        to stop (with ``previous``): the move plus the braking path keeps robot ``i`` in
+        its half of the gap to ``j``, so that if both brake from here neither leaves its
+        half.  The rows move with the robots, so this is a contingency kept where the
+        a_max window allows it, not a guarantee; the hard rows above stay the guarantee.
+        Wider than ``pairs``: a robot at full speed needs ``v_max dt`` plus its stopping
+        distance on its side of the gap.
 
     Returns
     -------
@@ -160,20 +166,26 @@ def filter_first_move(states, inputs, model, *, radius: float, orca=None, obstac
     if previous is not None and np.isfinite(speed_step):
         previous = np.asarray(previous, float)
         n_walls = 0 if obstacles is None else len(obstacles[0])   # _hard_rows' first rows
-        a_w, c_w = _padded(owner[:n_walls], rows_a[:n_walls], room[:n_walls], r)
-        lo_m, hi_m = _stopping_interval(a_w, c_w, np.linalg.norm(d, axis=1), v_max,
-                                        speed_step, dt)
-        lo_m, hi_m = np.maximum(lo_m, lo_h), np.minimum(hi_m, hi_h)
-        # the speeds within a_max dt of the last one: with room to stop if possible, else
-        # keeping the hard rows only, else (safety first) the hard interval alone
-        lo_s, hi_s = _within_step(lo_h, hi_h, ok_h, previous, speed_step)
-        lo_g, hi_g = np.maximum(lo_m, previous - speed_step), \
-            np.minimum(hi_m, previous + speed_step)
-        # (the bisection's ends lie up to 1e-13 m/s inside the true ones: a window that
-        # meets the room only at its edge, e.g. braking by exactly a_max dt, is kept)
-        hi_g = np.where(lo_g <= hi_g + 1e-9, np.maximum(hi_g, np.minimum(lo_g, hi_h)), hi_g)
-        room_ok = ok_h & (lo_g <= hi_g)
-        lo_h, hi_h = np.where(room_ok, lo_g, lo_s), np.where(room_ok, hi_g, hi_s)
+        unit_length = np.linalg.norm(d, axis=1)
+        # The speeds within a_max dt of the last one, in this order where the window
+        # allows: with room to stop before the walls and the neighbours, before the walls
+        # only (walls stay put: that room can always be kept again), keeping the hard rows
+        # only, else (safety first) the hard interval alone.
+        lo_n, hi_n = _within_step(lo_h, hi_h, ok_h, previous, speed_step)
+        stop_rows = [(owner[:n_walls], rows_a[:n_walls], room[:n_walls])]
+        if braking_pairs is not None and len(braking_pairs[0]):
+            b_owner, b_normal, b_room = voronoi_rows(p0, braking_pairs, radius, pair_margin)
+            stop_rows.append((np.r_[owner[:n_walls], b_owner],
+                              np.r_[rows_a[:n_walls], np.einsum("ki,ki->k", b_normal,
+                                                                 d[b_owner])],
+                              np.r_[room[:n_walls], b_room]))
+        for stop_owner, stop_a, stop_room in stop_rows:     # the later one first
+            a_w, c_w = _padded(stop_owner, stop_a, stop_room, r)
+            lo_m, hi_m = _stopping_interval(a_w, c_w, unit_length, v_max, speed_step, dt)
+            lo_g, hi_g, room_ok = _room_window(lo_m, hi_m, lo_h, hi_h, ok_h, previous,
+                                               speed_step)
+            lo_n, hi_n = np.where(room_ok, lo_g, lo_n), np.where(room_ok, hi_g, hi_n)
+        lo_h, hi_h = lo_n, hi_n
 
     planned = u[:, 0].copy()
     speed = np.clip(planned, lo_h, hi_h)
@@ -221,14 +233,13 @@ def stopping_distance(speed, speed_step: float, dt: float):
     return dt * (n * v - speed_step * n * (n + 1) / 2)
 
 
-def _stopping_interval(a, c, unit_length, v_max: float, speed_step: float, dt: float,
-                       iterations: int = 40):
+def _stopping_interval(a, c, unit_length, v_max: float, speed_step: float, dt: float):
     """Per robot the speeds ``v`` whose move and braking afterwards keep the rows
     ``a v <= c`` (``(R, m)``; ``a`` per unit of speed, a move of ``unit_length`` m per
     unit): ``a (v + sign(v) stopping_distance(v) / unit_length) <= c``, the braking path
     taken on along the move's direction.  The left side is monotone in ``v`` for each row,
-    so the set is an interval ``[lo, hi]`` (containing 0 where every ``c >= 0``): its
-    ends by bisection on the braking-extended move.  Returns ``(lo, hi)`` in
+    so the set is an interval ``[lo, hi]`` (containing 0 where every ``c >= 0``); its ends
+    come from :func:`_largest_extended_speed`.  Returns ``(lo, hi)`` in
     ``[-v_max, v_max]``."""
     tiny = 1e-12
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -236,25 +247,68 @@ def _stopping_interval(a, c, unit_length, v_max: float, speed_step: float, dt: f
     reach_up = np.where(a > tiny, ratio, np.inf).min(axis=1, initial=np.inf)
     reach_down = -np.where(a < -tiny, ratio, -np.inf).max(axis=1, initial=-np.inf)
     length = np.maximum(np.asarray(unit_length, float), tiny)
+    return (-_largest_extended_speed(reach_down, length, v_max, speed_step, dt),
+            _largest_extended_speed(reach_up, length, v_max, speed_step, dt))
 
-    def extended(v, length):  # v >= 0: the move plus the braking path, per unit length
-        return v + stopping_distance(v, speed_step, dt) / length
 
-    def largest(reach):       # the largest v in [0, v_max] with extended(v) <= reach
-        # (to the rounding of the sums: a speed exactly at the limit, e.g. the previous
-        # one less a_max dt, must fit)
-        reach = reach + 1e-12 * (1.0 + np.abs(reach))
-        out = np.full(len(reach), float(v_max))
-        near = np.nonzero(extended(out, length) > reach)[0]  # only robots in braking reach
-        lo, hi = np.zeros(len(near)), np.full(len(near), float(v_max))
-        for _ in range(iterations):
-            mid = 0.5 * (lo + hi)
-            fits = extended(mid, length[near]) <= reach[near]
-            lo, hi = np.where(fits, mid, lo), np.where(fits, hi, mid)
-        out[near] = lo
-        return out
+def _largest_extended_speed(reach, length, v_max: float, speed_step: float, dt: float):
+    """The largest ``v`` in ``[0, v_max]`` whose move plus braking path, per unit length,
+    ``e(v) = v + stopping_distance(v) / length``, is at most ``reach`` widened by ``1e-12``
+    relative (so that a speed exactly at the limit, e.g. the last speed less
+    ``speed_step``, fits despite the rounding of the sums); 0 where even that is negative
+    or ``reach`` is NaN.
 
-    return -largest(reach_down), largest(reach_up)
+    Closed form: with ``q = dt speed_step / (2 length)``, ``e`` is continuous, increasing
+    and linear between multiples of ``speed_step``, ``e(v) = v (1 + 2 q k / speed_step) -
+    q k (k + 1)`` on ``[k speed_step, (k + 1) speed_step]``, and its value at the ``k``-th
+    break is ``e_k = k speed_step + q k (k - 1)``.  So ``k`` is the largest integer with
+    ``e_k <= reach`` (a quadratic's root in its cancellation-free form, corrected for
+    rounding) and ``v`` the inverse of that linear piece, stepped down where rounding left
+    ``e(v)`` above the reach (steep pieces: a short ``length``)."""
+    reach = np.asarray(reach, float)
+    reach = reach + 1e-12 * (1.0 + np.abs(np.where(np.isfinite(reach), reach, 0.0)))
+    s = float(speed_step)
+    length = np.broadcast_to(np.asarray(length, float), reach.shape)
+    q = dt * s / (2.0 * length)
+    finite = np.isfinite(reach) & (reach >= 0)
+    r = np.where(finite, reach, 0.0)
+    b = s - q
+    root = np.sqrt(b * b + 4.0 * q * r)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = np.where(b > 0, 2.0 * r / (b + root), (root - b) / (2.0 * q))
+    k = np.maximum(np.floor(np.nan_to_num(k)), 0.0)
+
+    def at_break(k):
+        return k * s + q * k * (k - 1.0)
+
+    for _ in range(2):   # the root's rounding: at most one off either way
+        k = np.where(at_break(k + 1.0) <= r, k + 1.0, k)
+        k = np.where((k > 0) & (at_break(k) > r), k - 1.0, k)
+    slope = 1.0 + 2.0 * q * k / s
+    v = np.clip((r + q * k * (k + 1.0)) / slope, k * s, (k + 1.0) * s)
+    v = np.minimum(v, v_max)
+    for _ in range(3):   # one ulp of v is slope ulps of e
+        excess = v + stopping_distance(v, s, dt) / length - r
+        over = finite & (excess > 0)
+        if not over.any():
+            break
+        v = np.where(over, np.maximum(np.nextafter(v - excess / slope, -np.inf), 0.0), v)
+    out = np.where(finite, v, 0.0)
+    return np.where(np.isinf(reach) & (reach > 0), float(v_max), out)
+
+
+def _room_window(lo_m, hi_m, lo_h, hi_h, ok_h, previous, step):
+    """The speeds of the stopping interval ``[lo_m, hi_m]`` inside the hard interval and
+    within ``step`` of ``previous``: ``(lo, hi, nonempty)``.
+
+    A robot braking by exactly a_max dt meets the room only at the window's edge, and the
+    rounding of its positions and of the last speeds moves that edge by ~1e-12 m/s a step
+    (a speed at the limit lets the next limit fall short by as much): such a window,
+    within 1e-9 m/s, is kept, at its lower end."""
+    lo_m, hi_m = np.maximum(lo_m, lo_h), np.minimum(hi_m, hi_h)
+    lo_g, hi_g = np.maximum(lo_m, previous - step), np.minimum(hi_m, previous + step)
+    hi_g = np.where(lo_g <= hi_g + 1e-9, np.maximum(hi_g, np.minimum(lo_g, hi_h)), hi_g)
+    return lo_g, hi_g, ok_h & (lo_g <= hi_g)
 
 
 def _within_step(lo, hi, ok, previous, step):

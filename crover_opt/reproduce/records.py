@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..runspec import RunSpec
+from ..sim.record import plan_steps
 
 __all__ = ["RunRecord", "Results", "write_summary", "summary_matches", "load_record",
            "plan_steps", "Stat", "stat", "PATH_FRAMES", "median_clearance", "dmpc_time_per_robot"]
@@ -154,18 +155,6 @@ class RunRecord:
     def plans(self) -> list:
         """The run's macro steps (:func:`plan_steps`; none without a folder or plan.json)."""
         return [] if self.folder is None else plan_steps(self.folder, missing_ok=True)
-
-
-def plan_steps(folder: Path, *, missing_ok: bool = False) -> list:
-    """The per-macro-step records of a run folder's ``plan.json`` (INTERFACE.md 4), in
-    order.  A folder without plan.json (a run stopped before its first macro step), or a
-    plan.json without ``macro_steps``, raises (FileNotFoundError, KeyError) unless
-    ``missing_ok``, which gives an empty list."""
-    path = Path(folder) / "plan.json"
-    if missing_ok and not path.is_file():
-        return []
-    plan = json.loads(path.read_text())
-    return plan.get("macro_steps", []) if missing_ok else plan["macro_steps"]
 
 
 def load_record(folder: Path, spec: RunSpec, *, stale_of=None) -> RunRecord | None:

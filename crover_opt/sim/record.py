@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +10,7 @@ import numpy as np
 from ..atomic import atomic_savez, atomic_write_bytes, atomic_write_json, atomic_write_text
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_savez",
-           "write_run", "read_trajectories"]
+           "write_run", "read_trajectories", "plan_steps"]
 
 
 def write_run(run, out_dir, *, picture: bool = True) -> dict:
@@ -43,3 +44,15 @@ def read_trajectories(path) -> dict:
     """``trajectories.npz`` as a dict of arrays."""
     with np.load(path) as data:
         return {key: data[key] for key in data.files}
+
+
+def plan_steps(folder: Path, *, missing_ok: bool = False) -> list:
+    """The per-macro-step records of a run folder's ``plan.json`` (INTERFACE.md 4), in
+    order.  A folder without plan.json (a run stopped before its first macro step), or a
+    plan.json without ``macro_steps``, raises (FileNotFoundError, KeyError) unless
+    ``missing_ok``, which gives an empty list."""
+    path = Path(folder) / "plan.json"
+    if missing_ok and not path.is_file():
+        return []
+    plan = json.loads(path.read_text())
+    return plan.get("macro_steps", []) if missing_ok else plan["macro_steps"]

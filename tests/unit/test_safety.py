@@ -121,6 +121,48 @@ def test_stopping_distance_against_braking_step_by_step():
         assert stopping_distance(v, step, 0.1) == pytest.approx(brute, abs=1e-12)
 
 
+def test_largest_extended_speed_is_the_largest_that_fits():
+    """The closed-form inverse of "move plus braking path" against its definition: the
+    speed fits (to the 1e-12 relative widening) and 1e-9 m/s more does not (unless at
+    v_max), for reaches from behind the wall to beyond full speed, unit lengths from
+    1e-6 to 1e15 moves, v_max a multiple of a_max dt, not, and below it, and against an
+    80-step bisection of the same function."""
+    from crover_opt.micro.safety import _largest_extended_speed
+
+    rng = np.random.default_rng(7)
+    n, step, dt = 20000, 0.05, 0.1
+    length = dt * rng.uniform(0.5, 1.5, n) * rng.choice([1e-6, 1e-3, 1.0, 10.0, 1e6, 1e15], n)
+    reach = np.r_[rng.uniform(-0.1, 3.0, n - 4), 0.0, 1e-15, np.inf, -np.inf]
+    for v_max in (1.5, 1.37, 0.03):            # a multiple of the step, not, below it
+        _check_largest_extended_speed(reach, length, v_max, step, dt)
+    nan = _largest_extended_speed(np.array([np.nan]), np.array([dt]), 1.5, step, dt)
+    assert nan[0] == 0.0                          # a NaN row: no move toward it
+
+
+def _check_largest_extended_speed(reach, length, v_max, step, dt):
+    from crover_opt.micro.safety import _largest_extended_speed, stopping_distance
+
+    n = len(reach)
+
+    def extended(v):
+        return v + stopping_distance(v, step, dt) / length
+
+    v = _largest_extended_speed(reach, length, v_max, step, dt)
+    assert np.all((v >= 0) & (v <= v_max))
+    finite = np.isfinite(reach)
+    widened = reach + 1e-12 * (1 + np.abs(np.where(finite, reach, 0.0)))
+    assert np.all((extended(v) <= widened) | ((reach < 0) & (v == 0)))
+    inner = (v < v_max) & (reach >= 0)
+    assert np.all(extended(np.minimum(v + 1e-9, v_max))[inner] > reach[inner])
+    assert v[-2] == v_max and v[-1] == 0.0
+    lo, hi = np.zeros(n), np.full(n, v_max)           # bisection, the old way
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        fits = extended(mid) <= widened
+        lo, hi = np.where(fits, mid, lo), np.where(fits, hi, mid)
+    np.testing.assert_allclose(v[finite], lo[finite], atol=1e-11)
+
+
 @pytest.mark.parametrize("gap", [0.02, 0.05, 0.3])
 def test_speed_scaling_brakes_within_a_max_before_a_wall(gap):
     """An Ackermann car at full speed toward a wall, its plan always 'full speed ahead':
@@ -316,10 +358,116 @@ def test_first_move_filter_brakes_within_a_max_before_a_wall(model, gap, backwar
             x, np.array([[sign * v_max, 0.0]]), dmodel, radius=dmodel.radius,
             obstacles=wall, previous=previous, speed_step=step)
         assert not infeasible.any()
-        # to the rounding of positions and of the bisection (test_bounds' ROUNDING)
+        # to the rounding of positions and speeds (test_bounds' ROUNDING)
         assert abs(out[0, 0] - previous[0]) <= step + 1e-9
         x = _exact_move(dmodel, x, out)
         assert sign * x[0, 0] <= 1e-12                    # on the wall's side
         previous = out[:, 0]
         speeds.append(out[0, 0])
     assert abs(speeds[-1]) < 1e-9 and max(np.abs(speeds)) == pytest.approx(v_max)
+
+
+def _head_on(model, braking: bool, steps: int = 40):
+    """Two paper robots 3 m apart driving full speed at each other (their plans always
+    'full speed on'): (a_max breaks, smallest gap less 2 r, final speeds)."""
+    from crover_opt.micro.safety import stopping_distance
+
+    s, v, r = model.speed_step, model.input_upper[0], model.radius
+    contact = 2 * r + 2.5 * v * model.dt
+    reach = 2 * r + 2 * (v * model.dt + stopping_distance(v, s, model.dt)) + 1e-9
+    x = np.array([[-1.5, 0.0, 0.0], [1.5, 0.0, np.pi]])
+    previous, breaks, worst = np.full(2, v), 0, np.inf
+    for _ in range(steps):
+        u, _, infeasible = filter_first_move(
+            x, np.c_[np.full(2, v), np.zeros(2)], model, radius=r,
+            pairs=neighbour_pairs(x[:, :2], contact), previous=previous, speed_step=s,
+            braking_pairs=neighbour_pairs(x[:, :2], reach) if braking else None)
+        assert not infeasible.any()
+        breaks += int(np.sum(np.abs(u[:, 0] - previous) > s + 1e-9))
+        previous = u[:, 0]
+        x = _exact_move(model, x, u)
+        worst = min(worst, np.linalg.norm(x[0, :2] - x[1, :2]) - 2 * r)
+    return breaks, worst, previous
+
+
+def test_pair_braking_room_brakes_within_a_max_head_on():
+    """With the room to stop on each robot's side of the gap, two robots meeting head on
+    slow down by at most a_max dt a step and come to rest touching at most; without it
+    they drive on at full speed until the buffered-Voronoi row stops them in one step."""
+    paper = model_for_robot(load_robot("differential_drive"), dt=0.1)  # a_max dt 0.3 m/s
+    breaks, worst, final = _head_on(paper, braking=True)
+    assert breaks == 0 and worst >= -1e-12 and np.all(np.abs(final) < 1e-9)
+    breaks_old, worst_old, _ = _head_on(paper, braking=False)
+    assert breaks_old == 2 and worst_old >= -1e-12          # the old filter's jump
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_pair_braking_room_keeps_the_crowd_apart(seed):
+    """The crowd of test_a_crowd_driven_at_each_other_never_overlaps with a_max (the
+    paper's robot, 3 m/s^2): the room to stop before neighbours never costs the hard
+    rows' guarantee (no overlap), and it leaves fewer a_max breaks than without it."""
+    paper = model_for_robot(load_robot("differential_drive"), dt=0.1)
+    from crover_opt.micro.safety import stopping_distance
+
+    s, v, r = paper.speed_step, paper.input_upper[0], paper.radius
+    reach = 2 * r + 2 * (v * paper.dt + stopping_distance(v, s, paper.dt)) + 1e-9
+    counts = []
+    for braking in (False, True):
+        rng = np.random.default_rng(seed)
+        pts = []
+        while len(pts) < 30:
+            p = rng.uniform(-2.5, 2.5, 2)
+            if np.linalg.norm(p) <= 2.5 and all(np.linalg.norm(p - q) > 3 * r for q in pts):
+                pts.append(p)
+        pts = np.array(pts)
+        x = np.c_[pts, np.arctan2(-pts[:, 1], -pts[:, 0])]
+        previous, breaks, worst = np.full(len(x), v), 0, np.inf
+        for _ in range(60):
+            u = np.c_[np.full(len(x), v), rng.uniform(-3, 3, len(x))]
+            u, _, infeasible = filter_first_move(
+                x, u, paper, radius=r, pairs=neighbour_pairs(x[:, :2], 2 * r + 2.5 * v * 0.1),
+                previous=previous, speed_step=s,
+                braking_pairs=neighbour_pairs(x[:, :2], reach) if braking else None)
+            assert not infeasible.any()
+            breaks += int(np.sum(np.abs(u[:, 0] - previous) > s + 1e-9))
+            previous = u[:, 0]
+            x = _exact_move(paper, x, u)
+            d = np.linalg.norm(x[:, None, :2] - x[None, :, :2], axis=2)
+            d[np.diag_indices(len(x))] = np.inf
+            worst = min(worst, d.min() - 2 * r)
+        assert worst >= -1e-12
+        counts.append(breaks)
+    assert counts[1] < counts[0]
+
+
+def test_pair_braking_room_never_costs_the_room_before_a_wall():
+    """A robot braking for a wall while a neighbour just ahead drives away at full speed
+    (the pair's room to stop cannot be kept within a_max): the wall's room still is, and
+    the robot brakes by a_max dt a step to rest at the wall, as without braking_pairs.
+    (Review of f156b42: the pair rows once switched the wall's room off, two breaks.)"""
+    from crover_opt.micro.safety import stopping_distance
+
+    paper = model_for_robot(load_robot("differential_drive"), dt=0.1)
+    s, v, r, dt = paper.speed_step, paper.input_upper[0], paper.radius, paper.dt
+    wall_room = (v - s / 2) * dt + stopping_distance(v - s / 2, s, dt)
+    wall = (np.array([0]), np.array([[1.0, 0.0]]), np.array([wall_room]))
+    contact = 2 * r + 2.5 * v * dt
+    reach = 2 * r + 2 * (v * dt + stopping_distance(v, s, dt)) + 1e-9
+    runs = []
+    for braking in (False, True):
+        x = np.array([[0.0, 0.0, 0.0], [2 * r + 2 * (v * dt + 0.01), 0.0, 0.0]])
+        previous, speeds = np.full(2, v), []
+        for _ in range(30):
+            u, _, _ = filter_first_move(
+                x, np.c_[np.full(2, v), np.zeros(2)], paper, radius=r, obstacles=wall,
+                pairs=neighbour_pairs(x[:, :2], contact), previous=previous, speed_step=s,
+                braking_pairs=neighbour_pairs(x[:, :2], reach) if braking else None)
+            speeds.append(u[0, 0])
+            previous = u[:, 0]
+            x = _exact_move(paper, x, u)
+            assert x[0, 0] <= wall_room + 1e-12
+        runs.append(np.array(speeds))
+    for speeds in runs:
+        assert np.all(np.abs(np.diff(np.r_[v, speeds])) <= s + 1e-9)
+        assert abs(speeds[-1]) < 1e-9
+    np.testing.assert_allclose(runs[1], runs[0], atol=1e-12)
