@@ -109,6 +109,7 @@ class Tally:
     t_p: float = 0.0                   # planning wall seconds (EstGMM + OptiGMM)
     t_c: float = 0.0                   # control wall seconds (APF + DMPC)
     t_est: float = 0.0                 # the EM and EstGMM part of t_p
+    last_est: float = 0.0              # the EM or EstGMM that gave the next step's state
     failures: int = 0                  # solver failures, recovered
     inaccurate: int = 0                # fast DMPC answers beyond tolerance (then filtered)
     filtered: int = 0                  # robot-steps whose move the safety filter changed
@@ -130,6 +131,7 @@ class Tally:
         elapsed = time.perf_counter() - t0
         self.t_est += elapsed
         self.t_p += elapsed
+        self.last_est = elapsed
 
     def add_guided(self, guided, dt: float) -> None:
         self.failures += guided.failures
@@ -138,7 +140,8 @@ class Tally:
         self.control_times["apf"] += guided.t_waypoints
         if guided.record is not None:
             self.plans.append({**guided.record, "sim_time_s": self.control_steps * dt,
-                               "control_step": self.control_steps})
+                               "control_step": self.control_steps,
+                               "estimation_time_s": self.last_est})
 
     def add_control(self, report, seconds: float) -> None:
         self.t_c += seconds

@@ -82,6 +82,11 @@ def check_run_folder(out, scenario) -> dict:
     plan = json.loads((out / "plan.json").read_text())
     # one record per planned step (an interrupted step was planned but not finished)
     assert len(plan["macro_steps"]) - metrics["macro_steps"] in (0, 1)
+    # each step's EM / EstGMM time is a part of t_p's estimation share (the last EstGMM,
+    # after the last step, plans nothing and has no record)
+    estimation = [step["estimation_time_s"] for step in plan["macro_steps"]]
+    assert all(t > 0 for t in estimation)
+    assert sum(estimation) <= metrics["t_p_estimation_s"] + 1e-12
     assert (out / "trajectories.png").stat().st_size > 10_000
     return metrics
 
