@@ -92,29 +92,40 @@ class _Checker:
         return self.results.cell(self.grid.comparison_cell(scenario, method, n))
 
     # -- Tables II and III ----------------------------------------------------------------
-    def tp_flat(self) -> list[Claim]:
+    def tp_flat(self, retimed: dict | None = None) -> list[Claim]:
+        """t_p per macro step flat in N_r, per scenario: as the runs timed it (two runs
+        sharing the two cores) and, with ``retimed`` (:func:`~.retime.load_or_retime`),
+        with OptiGMM's share re-timed alone on the runs' recorded states."""
+        from .retime import retimed_tp
+
+        ways = [("", lambda r: r.value("t_p_per_macro_step_s"))]
+        if retimed is not None:
+            ways.append(("; OptiGMM re-timed alone on the recorded states, EstGMM as run",
+                         lambda r: retimed_tp(r, retimed)))
         out = []
-        for scenario in COMPARISON_SCENARIOS.values():
-            per, spread, used = {}, {}, []
-            for n in self.p.sizes:
-                cell = self.comp(scenario, "crover", n)
-                if cell:
-                    per[n] = _mean(cell, "t_p_per_macro_step_s")
-                    runs = [r.value("t_p_per_macro_step_s") for r in cell]
-                    spread[n] = f" (runs {min(runs):.3f}-{max(runs):.3f})" if len(runs) > 1 else ""
-                    used += cell
-            finite = {n: v for n, v in per.items() if math.isfinite(v) and v > 0}
-            if len(finite) < 2:
-                verdict, ratio = NO_DATA, math.nan
-            else:
-                ratio = max(finite.values()) / min(finite.values())
-                verdict = HOLDS if ratio <= TP_FLAT_RATIO else FAILS
-            out.append(Claim(
-                "VII-B.1", f"C-ROVER's t_p per macro step is flat in N_r ({scenario}; "
-                f"max / min over sizes <= {TP_FLAT_RATIO})", verdict,
-                "; ".join([", ".join(f"N={n}: {v:.3f} s{spread[n]}" for n, v in per.items())
-                           or "no runs",
-                           f"max / min {_f(ratio)}"]), [r.run_id for r in used]))
+        for how, value_of in ways:
+            for scenario in COMPARISON_SCENARIOS.values():
+                per, spread, used = {}, {}, []
+                for n in self.p.sizes:
+                    cell = self.comp(scenario, "crover", n)
+                    runs = [v for v in (value_of(r) for r in cell) if math.isfinite(v)]
+                    if runs:
+                        per[n] = float(np.mean(runs))
+                        spread[n] = (f" (runs {min(runs):.3f}-{max(runs):.3f})"
+                                     if len(runs) > 1 else "")
+                        used += cell
+                finite = {n: v for n, v in per.items() if v > 0}
+                if len(finite) < 2:
+                    verdict, ratio = NO_DATA, math.nan
+                else:
+                    ratio = max(finite.values()) / min(finite.values())
+                    verdict = HOLDS if ratio <= TP_FLAT_RATIO else FAILS
+                out.append(Claim(
+                    "VII-B.1", f"C-ROVER's t_p per macro step is flat in N_r ({scenario}{how}; "
+                    f"max / min over sizes <= {TP_FLAT_RATIO})", verdict,
+                    "; ".join([", ".join(f"N={n}: {v:.3f} s{spread[n]}"
+                                         for n, v in per.items()) or "no runs",
+                               f"max / min {_f(ratio)}"]), [r.run_id for r in used]))
         return out
 
     def smallest_t(self) -> list[Claim]:
@@ -408,10 +419,12 @@ def convergence_claim(data: dict | None, tolerance: float) -> Claim:
 
 
 def check_claims(grid: Grid, results: Results, convergence: dict | None = None,
-                 tolerance: float = 1e-2) -> list[Claim]:
-    """Every claim, in the order of the paper; stale runs are counted in the evidence."""
+                 tolerance: float = 1e-2, retimed: dict | None = None) -> list[Claim]:
+    """Every claim, in the order of the paper; stale runs are counted in the evidence.
+    ``retimed``: the re-timed planning of C-ROVER's runs (:mod:`.retime`), which adds the
+    t_p claim on times taken alone."""
     c = _Checker(grid, results)
-    claims = (c.tp_flat() + c.smallest_t() + c.safety() + c.formation() + c.cc_adoc()
+    claims = (c.tp_flat(retimed) + c.smallest_t() + c.safety() + c.formation() + c.cc_adoc()
               + c.zero_contacts() + c.alpha() + c.kappa() + c.labs()
               + [convergence_claim(convergence, tolerance)])
     for claim in claims:

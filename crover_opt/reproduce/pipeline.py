@@ -12,9 +12,10 @@ from ..sweep import SweepSpec, run_sweep
 from .claims import HOLDS, check_claims
 from .convergence import load_or_compute
 from .figures import convergence_figure, fig6, fig7, fig8
-from .grid import PARTS, QUICK, Grid, Profile
+from .grid import COMPARISON_SCENARIOS, PARTS, QUICK, Grid, Profile
 from .provenance import reproduction_meta, staleness
 from .records import Results, ensure_summary, load_record
+from .retime import load_or_retime
 from .tables import alpha_table, comparison_table, convergence_table, kappa_table, lab_table
 
 __all__ = ["reproduce", "stale_runs", "set_aside", "FILES"]
@@ -129,7 +130,12 @@ def reproduce(out, profile: Profile = QUICK, *, progress: bool = True, client=No
     }
     from ..macro.crosscheck import GAP_TOLERANCE
 
-    claims = check_claims(grid, results, conv, GAP_TOLERANCE)
+    # After the sweep, alone on the machine: C-ROVER's planning re-timed on its recorded
+    # states (cached per run in OUT/tp_retimed.json), for the t_p claim on times taken alone.
+    crover_runs = [r for sc in COMPARISON_SCENARIOS.values() for n in profile.sizes
+                   for r in results.cell(grid.comparison_cell(sc, "crover", n))]
+    retimed = load_or_retime(out, crover_runs, progress=progress)
+    claims = check_claims(grid, results, conv, GAP_TOLERANCE, retimed=retimed)
     meta = reproduction_meta(command, profile.name, time.perf_counter() - t0,
                              list(results.records.values()), len(planned),
                              sorted(results.errors))
@@ -166,7 +172,10 @@ def _readme(out: Path, meta: dict, claims) -> Path:
         "## The paper's claims on these runs",
         "",
         f"{held} of {len(claims)} hold. Each verdict is computed from the runs by "
-        "`crover_opt/reproduce/claims.py` (conventions in its docstring).",
+        "`crover_opt/reproduce/claims.py` (conventions in its docstring). The sweep's runs "
+        "share the machine's cores; the t_p claim is also checked with C-ROVER's "
+        "planning re-timed alone on each run's recorded states, after the sweep "
+        "(`crover_opt/reproduce/retime.py`, `tp_retimed.json`).",
         "",
         "| section | claim | verdict | evidence |",
         "|---|---|---|---|",

@@ -1,0 +1,85 @@
+"""crover_opt.reproduce.retime: the cache of re-timed runs (a run is re-timed once, again
+only when it was made again) and the re-timed t_p per macro step."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from crover_opt.reproduce import retime as rt
+from crover_opt.reproduce.records import RunRecord
+from crover_opt.runspec import RunSpec
+
+
+def _record(tmp_path, name: str, t_s: float) -> RunRecord:
+    folder = tmp_path / name
+    folder.mkdir(exist_ok=True)
+    metrics = {"git_commit": "a" * 40, "t_s": t_s, "macro_steps": 4, "t_p_estimation_s": 0.2}
+    return RunRecord(RunSpec("scenario1", robots=25, seed=int(t_s)), metrics, folder=folder)
+
+
+@pytest.fixture
+def calls(monkeypatch):
+    made = []
+
+    def fake(records, rounds=rt.ROUNDS, *, progress=False):
+        made.append(sorted(r.run_id for r in records))
+        return {r.run_id: {"run": [r.metrics["git_commit"], r.metrics["t_s"]],
+                           "planning_s": [0.1, 0.2, 0.3, 0.4]} for r in records}
+
+    monkeypatch.setattr(rt, "retime_records", fake)
+    return made
+
+
+def test_runs_are_re_timed_once_and_again_when_made_again(tmp_path, calls):
+    a, b = _record(tmp_path, "a", 1.0), _record(tmp_path, "b", 2.0)
+    first = rt.load_or_retime(tmp_path, [a, b])
+    assert calls == [sorted([a.run_id, b.run_id])]
+    assert json.loads((tmp_path / rt.RETIMED_FILE).read_text()) == first
+    assert rt.load_or_retime(tmp_path, [a, b]) == first and len(calls) == 1
+    again = _record(tmp_path, "b", 2.0)
+    again.metrics["t_s"] = 3.0                         # the same run id, made again
+    rt.load_or_retime(tmp_path, [a, again])
+    assert calls[-1] == [again.run_id]
+    kept = rt.load_or_retime(tmp_path, [a])            # b left the grid: dropped
+    assert set(kept) == {a.run_id}
+    assert set(json.loads((tmp_path / rt.RETIMED_FILE).read_text())) == {a.run_id}
+
+
+def test_without_compute_nothing_is_timed_or_written(tmp_path, calls):
+    a = _record(tmp_path, "a", 1.0)
+    assert rt.load_or_retime(tmp_path, [a], compute=False) == {}
+    assert calls == [] and not (tmp_path / rt.RETIMED_FILE).exists()
+
+
+def test_retimed_tp_adds_the_runs_estimation(tmp_path):
+    a = _record(tmp_path, "a", 1.0)
+    entry = {a.run_id: {"planning_s": [0.1, 0.2, 0.3, 0.4]}}
+    assert rt.retimed_tp(a, entry) == pytest.approx((1.0 + 0.2) / 4)
+    assert math.isnan(rt.retimed_tp(a, {}))
+
+
+def test_rounds_must_be_positive():
+    with pytest.raises(ValueError, match="rounds"):
+        rt.retime_records([], rounds=0)
+
+
+@pytest.mark.slow
+def test_re_planning_a_recorded_run_takes_its_own_scp_iterations(tmp_path):
+    """The states of plan.json planned again give the run's own SCP iteration counts: the
+    same problems, warm-started in the same order."""
+    from crover_opt.cli import main
+    from crover_opt.reproduce.records import load_record
+
+    out = tmp_path / "run"
+    assert main(["run", "scenario1", "--robots", "25", "--max-macro-steps", "3",
+                 "--out", str(out), "--quiet"]) == 3        # stopped early (INTERFACE.md)
+    record = load_record(out, RunSpec("scenario1", robots=25))
+    entry = rt.retime_records([record], rounds=2)[record.run_id]
+    plan = json.loads((out / "plan.json").read_text())["macro_steps"]
+    assert entry["iterations"] == [s["optigmm"]["iterations"] for s in plan]
+    assert len(entry["planning_s"]) == len(plan) and min(entry["planning_s"]) > 0
+    assert entry["rounds"] == 2 and entry["run"] == [record.metrics["git_commit"],
+                                                      record.metrics["t_s"]]
