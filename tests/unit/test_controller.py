@@ -2,12 +2,25 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import pytest
 
 from crover_opt.micro.controller import SwarmController
 from crover_opt.micro.models import model_for_robot
 from crover_opt.scenario import load_robot
+
+
+class Exchange(NamedTuple):
+    """What an antipodal exchange measured."""
+
+    worst: float                # smallest clearance between two robots over the run (m)
+    arrived: float              # share of robots within 0.5 m of their goal at the end
+    failures: int               # solver failures
+    accel_breaks: int           # robot-steps whose speed changed beyond a_max dt
+    first_arrival: np.ndarray   # each robot's first time within 0.5 m of its goal (inf: never)
+    driven: np.ndarray          # each robot's distance driven (m)
 
 
 def exchange(n_robots, circle_radius, steps, bias=0.3, config=None, plan_every=None):
@@ -27,10 +40,13 @@ def exchange(n_robots, circle_radius, steps, bias=0.3, config=None, plan_every=N
     x = np.c_[start, angle + np.pi]                     # facing the centre
     ctl = SwarmController(model, n_robots, [], config=config)
     v = np.zeros((n_robots, 2))
-    worst, failures = np.inf, 0
+    worst, failures, breaks = np.inf, 0, 0
+    first_arrival, driven = np.full(n_robots, np.inf), np.zeros(n_robots)
     step_all = model.step.map(n_robots)
     for step in range(steps):
-        if np.all(np.linalg.norm(x[:, :2] - goal, axis=1) < 0.5):
+        inside = np.linalg.norm(x[:, :2] - goal, axis=1) < 0.5
+        first_arrival[inside & np.isinf(first_arrival)] = step * model.dt
+        if inside.all():
             break                                        # all arrived: nothing moves now
         to_goal = goal - x[:, :2]
         dist = np.linalg.norm(to_goal, axis=1, keepdims=True)
@@ -44,14 +60,16 @@ def exchange(n_robots, circle_radius, steps, bias=0.3, config=None, plan_every=N
             refs[:, 0] = x[:, :2]
         u, report = ctl.step(x, v, refs)
         failures += report.failures
+        breaks += report.accel_breaks
         new = np.asarray(step_all(x.T, u.T)).T
+        driven += np.linalg.norm(new[:, :2] - x[:, :2], axis=1)
         v = (new[:, :2] - x[:, :2]) / model.dt
         x = new
         d = np.linalg.norm(x[:, None, :2] - x[None, :, :2], axis=2)
         d[np.diag_indices(n_robots)] = np.inf
         worst = min(worst, d.min() - 2 * model.radius)
     arrived = np.linalg.norm(x[:, :2] - goal, axis=1) < 0.5
-    return worst, arrived.mean(), failures
+    return Exchange(worst, float(arrived.mean()), failures, breaks, first_arrival, driven)
 
 
 @pytest.mark.parametrize("n_robots,circle_radius,steps", [
@@ -60,7 +78,7 @@ def exchange(n_robots, circle_radius, steps, bias=0.3, config=None, plan_every=N
     (100, 12.0, 1200),  # the ORCA papers' 100-robot circle, 120 s
 ])
 def test_antipodal_exchange_without_contact(n_robots, circle_radius, steps):
-    worst, arrived, failures = exchange(n_robots, circle_radius, steps)
+    worst, arrived, failures, *_ = exchange(n_robots, circle_radius, steps)
     assert worst >= 0.0                    # zero contact
     assert failures == 0
     # Issue 16's target: 90 % of the 100 within 120 s (measured: all of them by 50 s with
@@ -68,6 +86,21 @@ def test_antipodal_exchange_without_contact(n_robots, circle_radius, steps):
     # 37 % and a ring standing still around the centre; with perfectly symmetric waypoints
     # 0 %: test_symmetric_exchange_jams_without_detours_and_not_with_them).
     assert arrived >= (0.9 if n_robots == 100 else 1.0)
+
+
+def test_crowd_keeps_room_to_brake_before_neighbours():
+    """ControlConfig.pair_braking_room: in the 100-robot exchange a robot keeps its move
+    plus its braking distance on its side of every close neighbour's gap, so it seldom has
+    to stop beyond a_max dt (measured: 2 such robot-steps with it, 38 without; all arrive
+    in both, without contact; scripts/crowd_braking.py gives the table)."""
+    from crover_opt.micro.controller import ControlConfig
+
+    with_room = exchange(100, 12.0, 1200)
+    without = exchange(100, 12.0, 1200, config=ControlConfig(pair_braking_room=False))
+    for run in (with_room, without):
+        assert run.worst >= 0.0 and run.failures == 0 and run.arrived == 1.0
+    assert without.accel_breaks >= 20
+    assert with_room.accel_breaks <= without.accel_breaks / 4
 
 
 def test_crossing_jam_breaks_when_plans_come_faster_than_blocked_after():
@@ -78,10 +111,10 @@ def test_crossing_jam_breaks_when_plans_come_faster_than_blocked_after():
     stood jammed at a passage mouth from 40 s to the 300 s bound)."""
     from crover_opt.micro.controller import ControlConfig
 
-    _, arrived, _ = exchange(4, 3.0, 400, bias=0.0, plan_every=14,
+    _, arrived, *_ = exchange(4, 3.0, 400, bias=0.0, plan_every=14,
                              config=ControlConfig(detour_angle=None))
     assert arrived == 0.0
-    worst, arrived, failures = exchange(4, 3.0, 400, bias=0.0, plan_every=14)
+    worst, arrived, failures, *_ = exchange(4, 3.0, 400, bias=0.0, plan_every=14)
     assert worst >= 0.0 and failures == 0
     assert arrived == 1.0
 
@@ -95,11 +128,11 @@ def test_symmetric_exchange_jams_without_detours_and_not_with_them():
     (With the 0.3 rad bias and a_max kept, 95 % arrive even without it.)"""
     from crover_opt.micro.controller import ControlConfig
 
-    worst, arrived, _ = exchange(100, 12.0, 1200, bias=0.0,
+    worst, arrived, *_ = exchange(100, 12.0, 1200, bias=0.0,
                                  config=ControlConfig(detour_angle=None))
     assert worst >= 0.0
     assert arrived < 0.1
-    worst, arrived, failures = exchange(100, 12.0, 1200, bias=0.0)
+    worst, arrived, failures, *_ = exchange(100, 12.0, 1200, bias=0.0)
     assert worst >= 0.0 and failures == 0
     assert arrived >= 0.9
 
