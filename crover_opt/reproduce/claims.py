@@ -100,15 +100,16 @@ class _Checker:
 
         ways = [("", lambda r: r.value("t_p_per_macro_step_s"))]
         if retimed is not None:
-            ways.append(("; OptiGMM re-timed alone on the recorded states, EstGMM as run",
+            ways.append(("; planning re-timed alone on the recorded states, EstGMM as run",
                          lambda r: retimed_tp(r, retimed)))
         out = []
         for how, value_of in ways:
             for scenario in COMPARISON_SCENARIOS.values():
-                per, spread, used = {}, {}, []
+                per, spread, used, counted, total = {}, {}, [], 0, 0
                 for n in self.p.sizes:
                     cell = self.comp(scenario, "crover", n)
                     runs = [v for v in (value_of(r) for r in cell) if math.isfinite(v)]
+                    counted, total = counted + len(runs), total + len(cell)
                     if runs:
                         per[n] = float(np.mean(runs))
                         spread[n] = (f" (runs {min(runs):.3f}-{max(runs):.3f})"
@@ -125,7 +126,9 @@ class _Checker:
                     f"max / min over sizes <= {TP_FLAT_RATIO})", verdict,
                     "; ".join([", ".join(f"N={n}: {v:.3f} s{spread[n]}"
                                          for n, v in per.items()) or "no runs",
-                               f"max / min {_f(ratio)}"]), [r.run_id for r in used]))
+                               f"max / min {_f(ratio)}"]
+                              + ([f"{counted} of {total} runs re-timed"] if how else [])),
+                    [r.run_id for r in used]))
         return out
 
     def smallest_t(self) -> list[Claim]:

@@ -17,9 +17,14 @@ the arrival test and, at the last approach, the coupling to the target.  EstGMM'
 not re-timed (the robots' positions are not in the compact record): the re-timed t_p per
 macro step adds the run's own ``t_p_estimation_s``.
 
-The records live in ``OUT/tp_retimed.json``, one per run, with the identity of the run it
-re-timed (its ``git_commit`` and ``t_s``) and the commit that re-timed it; a run that has
-not changed is not re-timed again.
+The records live in ``OUT/tp_retimed.json`` (not the older study in ``results/tp_retimed/``),
+one per run, keyed by the run it re-timed (its ``git_commit`` and ``t_s``) and the last
+commit that changed the run code at re-timing (:func:`~.provenance.last_code_commit`), so
+that every record of a claim re-plans with the same planner; a run whose key has not
+changed is not re-timed again.  ``crover reproduce`` re-times after its sweep, also with
+``--tables-only``, the runs without a record (about 2 minutes for the full profile's 30
+C-ROVER runs).  A run that cannot be re-planned is left out (its claim row counts it)
+and tried again next time; an unreadable ``tp_retimed.json`` is re-made.
 """
 
 from __future__ import annotations
@@ -52,67 +57,96 @@ def planning_time(planner, state) -> tuple[float, int]:
     return time.perf_counter() - t0, int(result.iterations)
 
 
-def _identity(record) -> list:
-    return [record.metrics.get("git_commit"), record.metrics.get("t_s")]
+def _identity(record, code_commit: str | None) -> list:
+    return [record.metrics.get("git_commit"), record.metrics.get("t_s"), code_commit]
 
 
 def retime_records(records: list, rounds: int = ROUNDS, *, progress: bool = False) -> dict:
     """run id -> re-timed record of each of ``records`` (:class:`~.records.RunRecord` with
-    a folder holding plan.json), ``rounds`` rounds over all of them."""
+    a folder holding plan.json), ``rounds`` rounds over all of them.  A run whose states
+    do not load or plan is left out, with a warning."""
+    import warnings
+
     from tqdm import tqdm
 
     from ..gmm import GaussianMixture
     from ..macro.planner import MacroPlanner
     from ..provenance import source_commit, source_dirty
+    from .provenance import last_code_commit
 
     if rounds < 1:
         raise ValueError(f"rounds must be >= 1, got {rounds}")
     replays, in_run = [], {}
     for record in records:
-        steps = record.plans()
-        if steps:
-            replays.append((record, record.spec.load_scenario(),
-                            [GaussianMixture.from_dict(step["state"]) for step in steps]))
-            in_run[record.run_id] = [step["optigmm"]["time_s"] for step in steps]
+        try:
+            steps = record.plans()
+            states = [GaussianMixture.from_dict(step["state"]) for step in steps]
+            if states:
+                replays.append((record, record.spec.load_scenario(), states))
+                in_run[record.run_id] = [step["optigmm"]["time_s"] for step in steps]
+        except Exception as exc:   # noqa: BLE001  (one bad record must not stop the tables)
+            warnings.warn(f"{record.run_id}: not re-timed ({type(exc).__name__}: {exc})",
+                          stacklevel=2)
     times = {r.run_id: [] for r, _, _ in replays}
     iterations: dict[str, list[int]] = {}
+    failed: set[str] = set()
     total = rounds * sum(len(states) for _, _, states in replays)
     with tqdm(total=total, desc="re-timing t_p", unit="plan", disable=not progress) as bar:
         for _ in range(rounds):
             for record, scenario, states in replays:
-                planner = MacroPlanner(scenario)
-                answer = [planning_time(planner, state) for state in states]
-                times[record.run_id].append([t for t, _ in answer])
-                iterations.setdefault(record.run_id, [k for _, k in answer])
+                if record.run_id not in failed:
+                    try:
+                        planner = MacroPlanner(scenario)
+                        answer = [planning_time(planner, state) for state in states]
+                    except Exception as exc:   # noqa: BLE001
+                        warnings.warn(f"{record.run_id}: not re-timed ({type(exc).__name__}:"
+                                      f" {exc})", stacklevel=2)
+                        failed.add(record.run_id)
+                    else:
+                        times[record.run_id].append([t for t, _ in answer])
+                        iterations.setdefault(record.run_id, [k for _, k in answer])
                 bar.update(len(states))
-    commit, dirty = source_commit(), source_dirty()
+    commit, dirty, code = source_commit(), source_dirty(), last_code_commit()
     return {
         record.run_id: {
-            "run": _identity(record),
+            "run": _identity(record, code),
             "code_commit": commit, "code_dirty": dirty, "rounds": rounds,
             "planning_s": np.median(times[record.run_id], axis=0).tolist(),
             "iterations": iterations[record.run_id],
+            # the SCP solve alone, as plan.json records it (the re-timed planning_s also
+            # holds building the problem, the first transport and the arrival test)
             "in_run_optigmm_s": in_run[record.run_id],
         }
-        for record, _, _ in replays}
+        for record, _, _ in replays if record.run_id not in failed}
 
 
 def load_or_retime(out: Path, records: list, rounds: int = ROUNDS, *,
                    progress: bool = False, compute: bool = True) -> dict:
-    """run id -> re-timed record for ``records``, from ``OUT/tp_retimed.json`` where it
-    re-timed the same run (its git_commit and t_s), else re-timed now (with ``compute``)
-    and written back.  Records of runs no longer among ``records`` are dropped."""
+    """run id -> re-timed record for ``records``, from ``OUT/tp_retimed.json`` where its
+    key (the run's git_commit and t_s, the run code's last commit) is the same, else
+    re-timed now (with ``compute``) and written back.  Records of runs no longer among
+    ``records`` are dropped; the file is rewritten only when it changes."""
     from ..sim.record import atomic_write_json
+    from .provenance import last_code_commit
 
     path = Path(out) / RETIMED_FILE
-    cached = json.loads(path.read_text()) if path.is_file() else {}
-    todo = [r for r in records if r.folder is not None and (
-        r.run_id not in cached or cached[r.run_id].get("run") != _identity(r))]
-    kept = {r.run_id: cached[r.run_id] for r in records
-            if r.run_id in cached and cached[r.run_id].get("run") == _identity(r)}
+    try:
+        cached = json.loads(path.read_text()) if path.is_file() else {}
+    except (OSError, ValueError):
+        cached = None                    # unreadable: re-made
+    readable = isinstance(cached, dict)
+    cached = cached if readable else {}
+    code = last_code_commit()
+
+    def current(record) -> bool:
+        entry = cached.get(record.run_id)
+        return isinstance(entry, dict) and entry.get("run") == _identity(record, code)
+
+    kept = {r.run_id: cached[r.run_id] for r in records if current(r)}
+    todo = [r for r in records if r.folder is not None and not current(r)]
     if todo and compute:
         kept.update(retime_records(todo, rounds, progress=progress))
-    if compute and kept != cached:
+    if compute and (kept != cached or not readable):
         atomic_write_json(path, dict(sorted(kept.items())))
     return kept
 
@@ -121,8 +155,8 @@ def retimed_tp(record, retimed: dict) -> float:
     """t_p per macro step with OptiGMM's share re-timed alone: (the re-timed planning of
     every macro step + the run's EstGMM time) / macro steps; NaN without a record."""
     entry = retimed.get(record.run_id)
-    steps = record.metrics.get("macro_steps")
-    if entry is None or not steps:
+    if entry is None:
         return float("nan")
+    steps = max(int(record.metrics.get("macro_steps") or 0), 1)   # as metrics.json's
     return (float(np.sum(entry["planning_s"]))
             + float(record.metrics.get("t_p_estimation_s") or 0.0)) / steps

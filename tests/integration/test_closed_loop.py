@@ -86,7 +86,12 @@ def check_run_folder(out, scenario) -> dict:
     # after the last step, plans nothing and has no record)
     estimation = [step["estimation_time_s"] for step in plan["macro_steps"]]
     assert all(t > 0 for t in estimation)
-    assert sum(estimation) <= metrics["t_p_estimation_s"] + 1e-12
+    if metrics["stopped"] == "max_macro_steps":     # an EstGMM after the last step
+        assert sum(estimation) < metrics["t_p_estimation_s"]
+    elif metrics["stopped"] == "interrupted":       # with or without one
+        assert sum(estimation) <= metrics["t_p_estimation_s"] * (1 + 1e-12)
+    else:
+        assert sum(estimation) == pytest.approx(metrics["t_p_estimation_s"], rel=1e-12)
     assert (out / "trajectories.png").stat().st_size > 10_000
     return metrics
 

@@ -380,16 +380,16 @@ def test_tp_flat_retimed_alone_replaces_the_runs_planning_and_keeps_their_estima
         retimed[rec.run_id] = {"planning_s": [0.4] * 20}
     claims = {c.claim: c for c in check_claims(GRID, res, retimed=retimed)}
     in_run = [c for k, c in claims.items() if "flat in N_r (scenario1; max" in k]
-    alone = [c for k, c in claims.items() if "flat in N_r (scenario1; OptiGMM re-timed" in k]
+    alone = [c for k, c in claims.items() if "flat in N_r (scenario1; planning re-timed" in k]
     assert len(in_run) == 1 and len(alone) == 1
     assert in_run[0].verdict == FAILS
     # (20 x 0.4 + 2.0) / 20 = 0.5 s per macro step at every size
     assert alone[0].verdict == HOLDS and "N=40: 0.500 s" in alone[0].evidence
     retimed[slow.run_id]["planning_s"] = [1.9] * 20  # (38 + 2) / 20 = 2.0: cell mean 1.0
     claims = {c.claim: c for c in check_claims(GRID, res, retimed=retimed)}
-    alone = [c for k, c in claims.items() if "flat in N_r (scenario1; OptiGMM re-timed" in k]
+    alone = [c for k, c in claims.items() if "flat in N_r (scenario1; planning re-timed" in k]
     assert alone[0].verdict == FAILS and "max / min 2.00" in alone[0].evidence
     del retimed[slow.run_id]                          # not re-timed: left out, not zero
     claims = {c.claim: c for c in check_claims(GRID, res, retimed=retimed)}
-    alone = [c for k, c in claims.items() if "flat in N_r (scenario1; OptiGMM re-timed" in k]
+    alone = [c for k, c in claims.items() if "flat in N_r (scenario1; planning re-timed" in k]
     assert alone[0].verdict == HOLDS

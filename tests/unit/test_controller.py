@@ -69,6 +69,7 @@ def exchange(n_robots, circle_radius, steps, bias=0.3, config=None, plan_every=N
         d[np.diag_indices(n_robots)] = np.inf
         worst = min(worst, d.min() - 2 * model.radius)
     arrived = np.linalg.norm(x[:, :2] - goal, axis=1) < 0.5
+    first_arrival[arrived & np.isinf(first_arrival)] = steps * model.dt   # on the last move
     return Exchange(worst, float(arrived.mean()), failures, breaks, first_arrival, driven)
 
 

@@ -22,43 +22,80 @@ def _record(tmp_path, name: str, t_s: float) -> RunRecord:
 
 @pytest.fixture
 def calls(monkeypatch):
-    made = []
+    made, code = [], {"commit": "c" * 40}
 
     def fake(records, rounds=rt.ROUNDS, *, progress=False):
         made.append(sorted(r.run_id for r in records))
-        return {r.run_id: {"run": [r.metrics["git_commit"], r.metrics["t_s"]],
+        return {r.run_id: {"run": rt._identity(r, code["commit"]),
                            "planning_s": [0.1, 0.2, 0.3, 0.4]} for r in records}
 
     monkeypatch.setattr(rt, "retime_records", fake)
-    return made
+    monkeypatch.setattr("crover_opt.reproduce.provenance.last_code_commit",
+                        lambda: code["commit"])
+    return made, code
 
 
 def test_runs_are_re_timed_once_and_again_when_made_again(tmp_path, calls):
+    calls, code = calls
     a, b = _record(tmp_path, "a", 1.0), _record(tmp_path, "b", 2.0)
+    path = tmp_path / rt.RETIMED_FILE
     first = rt.load_or_retime(tmp_path, [a, b])
     assert calls == [sorted([a.run_id, b.run_id])]
-    assert json.loads((tmp_path / rt.RETIMED_FILE).read_text()) == first
+    assert json.loads(path.read_text()) == first
+    written = path.stat().st_mtime_ns
     assert rt.load_or_retime(tmp_path, [a, b]) == first and len(calls) == 1
+    assert path.stat().st_mtime_ns == written            # unchanged: not rewritten
     again = _record(tmp_path, "b", 2.0)
     again.metrics["t_s"] = 3.0                         # the same run id, made again
     rt.load_or_retime(tmp_path, [a, again])
     assert calls[-1] == [again.run_id]
+    again.metrics["git_commit"] = "b" * 40             # made again by other code
+    rt.load_or_retime(tmp_path, [a, again])
+    assert calls[-1] == [again.run_id]
     kept = rt.load_or_retime(tmp_path, [a])            # b left the grid: dropped
     assert set(kept) == {a.run_id}
-    assert set(json.loads((tmp_path / rt.RETIMED_FILE).read_text())) == {a.run_id}
+    assert set(json.loads(path.read_text())) == {a.run_id}
+    code["commit"] = "d" * 40                          # the run code changed: all again
+    rt.load_or_retime(tmp_path, [a])
+    assert calls[-1] == [a.run_id]
 
 
-def test_without_compute_nothing_is_timed_or_written(tmp_path, calls):
-    a = _record(tmp_path, "a", 1.0)
+def test_without_compute_the_current_records_are_read_and_nothing_timed(tmp_path, calls):
+    calls, _ = calls
+    a, b = _record(tmp_path, "a", 1.0), _record(tmp_path, "b", 2.0)
     assert rt.load_or_retime(tmp_path, [a], compute=False) == {}
     assert calls == [] and not (tmp_path / rt.RETIMED_FILE).exists()
+    rt.load_or_retime(tmp_path, [a])
+    b.metrics["t_s"] = 5.0
+    assert set(rt.load_or_retime(tmp_path, [a, b], compute=False)) == {a.run_id}
+    assert len(calls) == 1
+
+
+def test_an_unreadable_cache_is_made_again(tmp_path, calls):
+    calls, _ = calls
+    a = _record(tmp_path, "a", 1.0)
+    for junk in ("{not json", "[1, 2]"):
+        (tmp_path / rt.RETIMED_FILE).write_text(junk)
+        assert set(rt.load_or_retime(tmp_path, [a])) == {a.run_id}
+        assert set(json.loads((tmp_path / rt.RETIMED_FILE).read_text())) == {a.run_id}
 
 
 def test_retimed_tp_adds_the_runs_estimation(tmp_path):
     a = _record(tmp_path, "a", 1.0)
     entry = {a.run_id: {"planning_s": [0.1, 0.2, 0.3, 0.4]}}
     assert rt.retimed_tp(a, entry) == pytest.approx((1.0 + 0.2) / 4)
+    # an interrupted run: planned a 5th step it did not finish; t_p per macro step is
+    # over the finished steps, as metrics.json's t_p_per_macro_step_s
+    entry[a.run_id]["planning_s"].append(0.5)
+    assert rt.retimed_tp(a, entry) == pytest.approx((1.5 + 0.2) / 4)
     assert math.isnan(rt.retimed_tp(a, {}))
+
+
+def test_a_run_that_cannot_be_re_planned_is_left_out_with_a_warning(tmp_path):
+    a = _record(tmp_path, "a", 1.0)
+    (a.folder / "plan.json").write_text(json.dumps({"macro_steps": [{"state": {}}]}))
+    with pytest.warns(UserWarning, match="not re-timed"):
+        assert rt.retime_records([a], rounds=1) == {}
 
 
 def test_rounds_must_be_positive():
