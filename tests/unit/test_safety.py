@@ -54,19 +54,26 @@ def test_standing_still_is_always_allowed(model):
     assert not infeasible.any() and out[0, 0] <= 0.0
 
 
+def _crowd_facing_centre(rng, n: int, disc_radius: float, min_gap: float) -> np.ndarray:
+    """``n`` differential-drive states on a disc, centres more than ``min_gap`` apart
+    (rejection sampling), each facing the disc's centre."""
+    pts = []
+    while len(pts) < n:
+        p = rng.uniform(-disc_radius, disc_radius, 2)
+        if np.linalg.norm(p) <= disc_radius and all(np.linalg.norm(p - q) > min_gap
+                                                    for q in pts):
+            pts.append(p)
+    pts = np.array(pts)
+    return np.c_[pts, np.arctan2(-pts[:, 1], -pts[:, 0])]
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_a_crowd_driven_at_each_other_never_overlaps(model, seed):
     """30 robots on a 3 m disc, every one driving full speed at the centre, turning at
     random: with the buffered-Voronoi rows alone no pair ever comes closer than 2 r."""
     rng = np.random.default_rng(seed)
     r = model.radius
-    pts = []
-    while len(pts) < 30:
-        p = rng.uniform(-1.5, 1.5, 2)
-        if np.linalg.norm(p) <= 1.5 and all(np.linalg.norm(p - q) > 2.05 * r for q in pts):
-            pts.append(p)
-    pts = np.array(pts)
-    x = np.c_[pts, np.arctan2(-pts[:, 1], -pts[:, 0])]
+    x = _crowd_facing_centre(rng, 30, 1.5, 2.05 * r)
     worst = np.inf
     for _ in range(60):
         u = np.c_[np.full(len(x), 1.5), rng.uniform(-3, 3, len(x))]
@@ -414,13 +421,7 @@ def test_pair_braking_room_keeps_the_crowd_apart(seed):
     counts = []
     for braking in (False, True):
         rng = np.random.default_rng(seed)
-        pts = []
-        while len(pts) < 30:
-            p = rng.uniform(-2.5, 2.5, 2)
-            if np.linalg.norm(p) <= 2.5 and all(np.linalg.norm(p - q) > 3 * r for q in pts):
-                pts.append(p)
-        pts = np.array(pts)
-        x = np.c_[pts, np.arctan2(-pts[:, 1], -pts[:, 0])]
+        x = _crowd_facing_centre(rng, 30, 2.5, 3 * r)
         previous, breaks, worst = np.full(len(x), v), 0, np.inf
         for _ in range(60):
             u = np.c_[np.full(len(x), v), rng.uniform(-3, 3, len(x))]
