@@ -24,86 +24,57 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import time
 from pathlib import Path
 
 import numpy as np
 
-from crover_opt.gmm import GaussianMixture
-from crover_opt.macro.planner import MacroPlanner
-from crover_opt.reproduce.records import plan_steps
-from crover_opt.scenario import load_scenario
+from crover_opt.reproduce.records import load_record, plan_steps
+from crover_opt.reproduce.retime import optigmm_time, retime_records
+from crover_opt.runspec import RunSpec
 
 
-def recorded_states(steps: list) -> list[GaussianMixture]:
-    """The mixture each macro step of ``plan.json`` started from."""
-    return [GaussianMixture.from_dict(step["state"]) for step in steps]
-
-
-class _Replay:
-    """One recorded run: its scenario, states and the in-run record."""
-
-    def __init__(self, run: Path):
-        self.run = run
-        self.metrics = json.loads((run / "metrics.json").read_text())
-        self.steps = plan_steps(run)
-        m = self.metrics
-        self.scenario = load_scenario(m["scenario"], robots=m["n_robots"], seed=m["seed"],
-                                      alpha=m["alpha"], kappa=m["kappa"])
-        self.states = recorded_states(self.steps)
-        self.times: list[np.ndarray] = []
-        self.iterations: list[list[int]] = []
-
-    def solve_all(self) -> None:
-        """Every state once, in order, with a fresh planner (warm starts as in the run)."""
-        planner = MacroPlanner(self.scenario)
-        times, iterations = np.zeros(len(self.states)), []
-        for k, state in enumerate(self.states):
-            start = time.perf_counter()
-            _, result = planner.plan(state)
-            times[k] = time.perf_counter() - start
-            iterations.append(int(result.iterations))
-        self.times.append(times)
-        self.iterations.append(iterations)
-
-    def record(self) -> dict:
-        steps = self.steps
-        return {
-            "run": self.run.name,
-            "commit": _commit(),
-            "n_robots": self.metrics["n_robots"],
-            "in_run_s": [s["optigmm"]["time_s"] for s in steps],
-            "in_run_iterations": [s["optigmm"]["iterations"] for s in steps],
-            "components": [len(s["weights"]) for s in (st["state"] for st in steps)],
-            "retimed_median_s": np.median(self.times, axis=0).tolist(),
-            "retimed_iterations": self.iterations[0],
-            "rounds": len(self.times),
-        }
+def _run_record(run: Path):
+    """The RunRecord of a finished run folder, its spec read from its metrics.json."""
+    metrics = json.loads((run / "metrics.json").read_text())
+    spec = RunSpec(metrics["scenario"], method=metrics.get("method", "crover"),
+                   robots=metrics["n_robots"], alpha=metrics["alpha"],
+                   kappa=metrics["kappa"], seed=metrics["seed"])
+    return load_record(run, spec)
 
 
 def retime_runs(runs: list[Path], repeats: int) -> list[dict]:
-    """Re-time every run ``repeats`` times, in rounds over all runs (round r solves every
-    run once before round r + 1 starts), so that a slow spell of a shared machine falls on
-    every size alike and the per-state median over the rounds discards it."""
-    replays = [_Replay(run) for run in runs]
-    for _ in range(repeats):
-        for replay in replays:
-            replay.solve_all()
-    return [replay.record() for replay in replays]
+    """Every run's OptiGMM solves re-timed alone, ``repeats`` rounds over all runs
+    (``crover_opt.reproduce.retime.retime_records`` timing the solve alone), with the
+    in-run record beside them."""
+    records = [_run_record(run) for run in runs]
+    ids = [r.run_id for r in records]
+    if len(set(ids)) < len(ids):
+        raise SystemExit("two of the runs given are the same run (scenario, method, size, "
+                         "alpha, kappa and seed)")
+    retimed = retime_records(records, repeats, timed=optigmm_time)
+    out = []
+    for run, record in zip(runs, records, strict=True):
+        entry = retimed.get(record.run_id)
+        if entry is None:
+            continue                     # retime_records warned why
+        steps = plan_steps(run)
+        out.append({
+            "run": run.name,
+            "commit": (entry["code_commit"] or "unknown")[:7],
+            "n_robots": record.metrics["n_robots"],
+            "in_run_s": entry["in_run_optigmm_s"],
+            "in_run_iterations": [s["optigmm"]["iterations"] for s in steps],
+            "components": [len(s["state"]["weights"]) for s in steps],
+            "retimed_median_s": entry["planning_s"],
+            "retimed_iterations": entry["iterations"],
+            "rounds": entry["rounds"],
+        })
+    return out
 
 
 def retime(run: Path, repeats: int) -> dict:
     """One run re-timed ``repeats`` times (:func:`retime_runs` of one run)."""
     return retime_runs([run], repeats)[0]
-
-
-def _commit() -> str:
-    import subprocess
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def _cells(records: list[dict]) -> dict:

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["RETIMED_FILE", "ROUNDS", "load_or_retime", "retime_records", "retimed_tp",
-           "planning_time"]
+           "planning_time", "optigmm_time"]
 
 RETIMED_FILE = "tp_retimed.json"
 ROUNDS = 3
@@ -57,14 +57,29 @@ def planning_time(planner, state) -> tuple[float, int]:
     return time.perf_counter() - t0, int(result.iterations)
 
 
+def optigmm_time(planner, state) -> tuple[float, int]:
+    """Wall seconds of OptiGMM's solve alone (``MacroPlanner.plan``: what plan.json records
+    as ``optigmm.time_s``) from ``state``, and its SCP iterations."""
+    t0 = time.perf_counter()
+    result = planner.plan(state)[1]
+    return time.perf_counter() - t0, int(result.iterations)
+
+
 def _identity(record, code_commit: str | None) -> list:
     return [record.metrics.get("git_commit"), record.metrics.get("t_s"), code_commit]
 
 
-def retime_records(records: list, rounds: int = ROUNDS, *, progress: bool = False) -> dict:
+def retime_records(records: list, rounds: int = ROUNDS, *, progress: bool = False,
+                   timed=planning_time) -> dict:
     """run id -> re-timed record of each of ``records`` (:class:`~.records.RunRecord` with
     a folder holding plan.json), ``rounds`` rounds over all of them.  A run whose states
-    do not load or plan is left out, with a warning."""
+    do not load or plan is left out, with a warning.
+
+    Each round replays every run's recorded states in order with a fresh planner (warm
+    starts as in the run), so that a slow spell of a shared machine falls on every run
+    alike and the per-state median over the rounds discards it.  ``timed(planner, state)``
+    returns ``(seconds, SCP iterations)`` of what is timed: :func:`planning_time` (what the
+    run counts in t_p) or :func:`optigmm_time` (the solve alone)."""
     import warnings
 
     from tqdm import tqdm
@@ -97,7 +112,7 @@ def retime_records(records: list, rounds: int = ROUNDS, *, progress: bool = Fals
                 if record.run_id not in failed:
                     try:
                         planner = MacroPlanner(scenario)
-                        answer = [planning_time(planner, state) for state in states]
+                        answer = [timed(planner, state) for state in states]
                     except Exception as exc:   # noqa: BLE001
                         warnings.warn(f"{record.run_id}: not re-timed ({type(exc).__name__}:"
                                       f" {exc})", stacklevel=2)

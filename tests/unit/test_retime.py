@@ -98,6 +98,30 @@ def test_a_run_that_cannot_be_re_planned_is_left_out_with_a_warning(tmp_path):
         assert rt.retime_records([a], rounds=1) == {}
 
 
+def test_each_state_keeps_the_median_over_rounds_of_what_timed_returns(tmp_path):
+    """``timed`` is what is timed: its seconds, median over the rounds per state; its SCP
+    iterations, those of the first round; states replayed in order by a fresh planner each
+    round."""
+    a = _record(tmp_path, "a", 1.0)
+    states = [{"weights": [1.0], "means": [[x, 5.0]], "covariances": [[[1.0, 0], [0, 1.0]]]}
+              for x in (5.0, 6.0)]
+    steps = [{"state": s, "optigmm": {"time_s": 0.5 + k}} for k, s in enumerate(states)]
+    (a.folder / "plan.json").write_text(json.dumps({"macro_steps": steps}))
+    seconds = iter([3.0, 30.0, 1.0, 10.0, 2.0, 20.0])      # round by round, state by state
+    seen = []
+
+    def timed(planner, state):
+        seen.append((planner, float(state.means[0, 0])))   # kept alive: ids not reused
+        return next(seconds), 7 + len(seen)
+
+    entry = rt.retime_records([a], rounds=3, timed=timed)[a.run_id]
+    assert entry["planning_s"] == [2.0, 20.0]
+    assert entry["iterations"] == [8, 9]
+    assert entry["in_run_optigmm_s"] == [0.5, 1.5]
+    assert [x for _, x in seen] == [5.0, 6.0] * 3
+    assert len({id(p) for p, _ in seen}) == 3             # a fresh planner per round
+
+
 def test_rounds_must_be_positive():
     with pytest.raises(ValueError, match="rounds"):
         rt.retime_records([], rounds=0)
@@ -108,6 +132,7 @@ def test_re_planning_a_recorded_run_takes_its_own_scp_iterations(tmp_path):
     """The states of plan.json planned again give the run's own SCP iteration counts: the
     same problems, warm-started in the same order."""
     from crover_opt.cli import main
+    from crover_opt.reproduce.provenance import last_code_commit
     from crover_opt.reproduce.records import load_record
 
     out = tmp_path / "run"
@@ -118,5 +143,5 @@ def test_re_planning_a_recorded_run_takes_its_own_scp_iterations(tmp_path):
     plan = json.loads((out / "plan.json").read_text())["macro_steps"]
     assert entry["iterations"] == [s["optigmm"]["iterations"] for s in plan]
     assert len(entry["planning_s"]) == len(plan) and min(entry["planning_s"]) > 0
-    assert entry["rounds"] == 2 and entry["run"] == [record.metrics["git_commit"],
-                                                      record.metrics["t_s"]]
+    assert entry["rounds"] == 2
+    assert entry["run"] == rt._identity(record, last_code_commit())
