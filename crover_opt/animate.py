@@ -65,7 +65,7 @@ def read_run_folder(run_dir) -> RunFolder:
             positions = np.asarray(data["positions"], dtype=float)
             dt = float(data["dt"])
             radius = float(data["radius"])
-        plans = plan_steps(run_dir)
+        plans = list(plan_steps(run_dir))
         metrics = json.loads((run_dir / "metrics.json").read_text())
     except (OSError, KeyError, ValueError, TypeError) as exc:
         raise InputError(f"{run_dir}: RUN_DIR: unreadable run files "
@@ -73,7 +73,7 @@ def read_run_folder(run_dir) -> RunFolder:
     if positions.ndim != 3 or positions.shape[2] != 2 or len(positions) == 0:
         raise InputError(f"{run_dir}: trajectories.npz: positions must be (T + 1, N, 2), got "
                          f"{positions.shape}")
-    return RunFolder(run_dir, positions, dt, radius, list(plans), metrics,
+    return RunFolder(run_dir, positions, dt, radius, plans, metrics,
                      _find_scenario(metrics))
 
 

@@ -40,12 +40,12 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_savez
 from ..errors import SolverError
 from ..geometry import Polygon, signed_distances, union_signed_distance
 from ..gmm import gaussian_densities
@@ -311,14 +311,11 @@ def build_gc_set(bounds, obstacles: tuple[Polygon, ...], *, spacing: float, kapp
 
 
 def _write_cache(path: Path, gcs: GCSet) -> None:
-    """Write atomically; a cache that cannot be written is only a missed speed-up."""
+    """Write atomically (no temporary file is left behind, even on Ctrl-C); a cache that
+    cannot be written is only a missed speed-up."""
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, means=gcs.means, covariances=gcs.covariances, spacing=gcs.spacing,
+        atomic_savez(path, means=gcs.means, covariances=gcs.covariances, spacing=gcs.spacing,
                      kappa=gcs.kappa, removed=gcs.removed)
-        os.replace(tmp, path)
     except OSError:
         pass
 

@@ -28,7 +28,7 @@ from .planner import MacroPlanner
 from .transport import congested_cost_to_go, segments_clear, straggler_paths
 
 __all__ = ["GuidanceConfig", "GMMGuidance", "apf_config_for", "first_transport",
-           "crover_guidance", "kappa0_guidance"]
+           "plan_transport", "crover_guidance", "kappa0_guidance"]
 
 # Share of the top speed a straggler's graph path is laid out for (the DMPC needs a little
 # slack to catch up after turning).
@@ -75,6 +75,24 @@ def first_transport(problem, result) -> tuple[np.ndarray, GaussianMixture]:
     return coupling / coupling.sum(), nxt
 
 
+def plan_transport(planner: MacroPlanner, state: GaussianMixture
+                   ) -> tuple[object, object, np.ndarray, GaussianMixture, bool]:
+    """One macro step's planning, as Algorithm 1 line 4 counts it in t_p: OptiGMM from
+    ``state``, the first transport pi*_k (eq. 10) and, once the planned mixture is at the
+    target, the last approach into the target mixture itself with its W2 coupling.
+
+    Returns ``(problem, result, coupling, planned, final)``.  The guidance step and the
+    re-timing of t_p (``reproduce/retime.py``) both call this, so they time the same work.
+    """
+    problem, result = planner.plan(state)
+    coupling, planned = first_transport(problem, result)
+    final = planner.at_target(planned)
+    if final:   # the last approach: into the target mixture itself
+        planned = planner.swarm.target
+        coupling = w2_mixture(state, planned)[1]
+    return problem, result, coupling, planned, final
+
+
 class GMMGuidance:
     """C-ROVER's guidance (see the module docstring) over a macroscopic planner.
 
@@ -110,12 +128,7 @@ class GMMGuidance:
     def step(self, p_now, macro_step: int) -> GuidedStep:
         cfg, model, planner, state = self.config, self.model, self.planner, self.state
         t0 = time.perf_counter()                                      # line 4: OptiGMM
-        problem, result = planner.plan(state)
-        coupling, planned = first_transport(problem, result)
-        final = planner.at_target(planned)
-        if final:   # the last approach: into the target mixture itself
-            planned = planner.swarm.target
-            coupling = w2_mixture(state, planned)[1]
+        _, result, coupling, planned, final = plan_transport(planner, state)
         t_plan = time.perf_counter() - t0
         duration = planner.step_duration
         steps = max(1, int(round(duration / model.dt)))

@@ -33,11 +33,12 @@ from dataclasses import dataclass, field
 from statistics import NormalDist
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .dmpc import DMPCConfig, ExactDMPC
 from .fast_dmpc import FastDMPC
 from .models import RobotModel
-from .orca import neighbour_pairs, orca_half_planes
+from .orca import neighbour_pairs, orca_half_planes, pairs_within
 from .polytopes import obstacle_half_planes
 from .safety import (
     filter_by_braking,
@@ -238,8 +239,18 @@ class SwarmController:
         x = np.asarray(states, dtype=float)
         p = x[:, :2]
         t0 = time.perf_counter()
-        pairs = neighbour_pairs(p, self.neighbour_reach, self.cfg.max_neighbours)
-        close = neighbour_pairs(p, self.contact_reach)
+        tree = cKDTree(p)               # one k-d tree serves every neighbour search
+        pairs = neighbour_pairs(p, self.neighbour_reach, self.cfg.max_neighbours, tree=tree)
+        caps = self.model.capabilities
+        # The braking pairs (room to stop before a neighbour, exact filter) hold the close
+        # ones: one search at the larger reach, the close pairs kept by distance.
+        braking = None
+        if (self.cfg.hard_safety and caps.first_move_filter == "exact"
+                and self.cfg.pair_braking_room and np.isfinite(self.model.speed_step)):
+            braking = neighbour_pairs(p, self.braking_reach, tree=tree)
+            close = pairs_within(p, braking, self.contact_reach)
+        else:
+            close = neighbour_pairs(p, self.contact_reach, tree=tree)
         if self.cfg.detour_angle is not None and self.cfg.hard_safety:
             references = self._keep_right(p, velocities, references, close, active)
         t1 = time.perf_counter()
@@ -250,7 +261,6 @@ class SwarmController:
                                      self.obstacle_reach)
         n_walls = len(walls.owner)          # the polytope rows (Voronoi rows may follow)
         t3 = time.perf_counter()
-        caps = self.model.capabilities
         if caps.voronoi_rows_in_qp and self.cfg.hard_safety:
             # Buffered-Voronoi rows (see micro/safety.py) join the polytope rows: each
             # robot plans inside its half of the gap to every close neighbour, which keeps
@@ -293,9 +303,6 @@ class SwarmController:
         if not self.cfg.hard_safety:
             pass
         elif caps.first_move_filter == "exact":
-            braking = (neighbour_pairs(p, self.braking_reach)
-                       if self.cfg.pair_braking_room and np.isfinite(self.model.speed_step)
-                       else None)
             u, changed, empty = filter_first_move(
                 x, u, self.model, radius=self.safe_radius,
                 orca=(planes.owner, planes.normal, planes.offset),

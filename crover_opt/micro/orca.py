@@ -19,7 +19,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 __all__ = ["HalfPlanes", "orca_half_planes", "orca_velocity", "neighbour_pairs",
-           "simulate_holonomic"]
+           "pairs_within", "simulate_holonomic"]
 
 _EPS = 1e-9
 
@@ -43,26 +43,38 @@ class HalfPlanes:
         return self.point[mask], self.direction[mask]
 
 
-def neighbour_pairs(positions: np.ndarray, radius: float, max_neighbours: int | None = None
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def neighbour_pairs(positions: np.ndarray, radius: float, max_neighbours: int | None = None,
+                    *, tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Ordered pairs ``(i, j)``, ``i != j``, within ``radius`` (k-d tree, O(N) for bounded
     density); with ``max_neighbours`` only each robot's nearest ones (RVO2's
     ``maxNeighbors``: far robots in a crowd add constraints that mostly make the linear
-    programs infeasible)."""
+    programs infeasible).  ``tree``: a k-d tree of ``positions`` already built."""
+    tree = cKDTree(positions) if tree is None else tree
     if max_neighbours is not None:
         k = min(max_neighbours + 1, len(positions))
-        dist, idx = cKDTree(positions).query(positions, k=k, distance_upper_bound=radius)
+        dist, idx = tree.query(positions, k=k, distance_upper_bound=radius)
         # k = 1 (a single robot) gives 1-D answers
         dist, idx = dist.reshape(len(positions), k), idx.reshape(len(positions), k)
         i = np.repeat(np.arange(len(positions)), k).reshape(len(positions), k)
         keep = np.isfinite(dist) & (idx != i)
         return i[keep], idx[keep]
-    pairs = cKDTree(positions).query_pairs(radius, output_type="ndarray")
+    pairs = tree.query_pairs(radius, output_type="ndarray")
     if len(pairs) == 0:
         empty = np.zeros(0, dtype=int)
         return empty, empty
     return (np.concatenate([pairs[:, 0], pairs[:, 1]]),
             np.concatenate([pairs[:, 1], pairs[:, 0]]))
+
+
+def pairs_within(positions: np.ndarray, pairs: tuple[np.ndarray, np.ndarray], radius: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs of ``pairs`` (from :func:`neighbour_pairs` at a radius at least
+    ``radius``) whose robots are within ``radius``: the same set as
+    ``neighbour_pairs(positions, radius)``, without a second search."""
+    i, j = pairs
+    gap = positions[j] - positions[i]
+    keep = np.einsum("ij,ij->i", gap, gap) <= radius * radius
+    return i[keep], j[keep]
 
 
 def orca_half_planes(positions, velocities, radii, *, tau: float, dt: float,

@@ -46,14 +46,10 @@ def planning_time(planner, state) -> tuple[float, int]:
     """Wall seconds of the planning that ``GMMGuidance.step`` times as t_p from ``state``
     (OptiGMM, the first transport, the arrival test, the final coupling), and OptiGMM's
     SCP iterations."""
-    from ..gmm import w2_mixture
-    from ..macro.guidance import first_transport
+    from ..macro.guidance import plan_transport
 
     t0 = time.perf_counter()
-    problem, result = planner.plan(state)
-    _, planned = first_transport(problem, result)
-    if planner.at_target(planned):
-        w2_mixture(state, planner.swarm.target)
+    result = plan_transport(planner, state)[1]
     return time.perf_counter() - t0, int(result.iterations)
 
 

@@ -195,3 +195,20 @@ def test_cache_key_covers_every_setting():
                            reference.covariances)
     files = {p.name for p in (disc._cache_dir()).glob("gcset-*.npz")}
     assert len(files) == 2 + len(variants)
+
+
+def test_an_interrupted_cache_write_leaves_no_file_behind(monkeypatch):
+    """Ctrl-C while the GC set's cache file is renamed into place: neither the cache file
+    nor its temporary file is left (the next run builds the set again)."""
+    import crover_opt.atomic as atomic
+
+    def interrupted(src, dst):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(atomic.os, "replace", interrupted)
+    bounds = (0.0, 30.0, 0.0, 20.0)
+    obstacles = (Polygon.from_vertices([[14, 0], [16, 0], [16, 9], [14, 9]]),)
+    with pytest.raises(KeyboardInterrupt):
+        build_gc_set(bounds, obstacles, spacing=2.0, kappa=5.0, margin=0.12, power=0.125,
+                     lb=0.0144, ub=4.0)
+    assert list(disc._cache_dir().iterdir()) == []

@@ -129,3 +129,28 @@ def test_least_violation_fallback_against_a_grid():
                 # Grid spacing 0.01: the fallback is within a grid cell of the best.
                 assert np.max(normal @ vel - offset) <= best + 2e-2
     assert infeasible > 0
+
+
+def test_neighbour_pairs_and_pairs_within_against_brute_force():
+    """Both give exactly the ordered pairs within the radius that every pair's distance
+    gives (a crowd with many pairs near the radius); one tree serves both searches."""
+    from scipy.spatial import cKDTree
+
+    from crover_opt.micro.orca import pairs_within
+
+    rng = np.random.default_rng(3)
+    p = rng.uniform(0.0, 6.0, size=(300, 2))
+    dist = np.linalg.norm(p[:, None] - p[None], axis=2)
+
+    def brute(radius):
+        i, j = np.nonzero((dist <= radius) & ~np.eye(len(p), dtype=bool))
+        return set(zip(i.tolist(), j.tolist(), strict=True))
+
+    tree = cKDTree(p)
+    wide = neighbour_pairs(p, 0.9, tree=tree)
+    assert set(zip(*(a.tolist() for a in wide), strict=True)) == brute(0.9)
+    for radius in (0.0, 0.3, 0.55, 0.9):
+        near = pairs_within(p, wide, radius)
+        assert set(zip(*(a.tolist() for a in near), strict=True)) == brute(radius)
+        alone = neighbour_pairs(p, radius)
+        assert set(zip(*(a.tolist() for a in alone), strict=True)) == brute(radius)
