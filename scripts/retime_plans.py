@@ -28,38 +28,45 @@ from pathlib import Path
 
 import numpy as np
 
-from crover_opt.reproduce.records import load_record, plan_steps
+from crover_opt.reproduce.records import RunRecord
 from crover_opt.reproduce.retime import optigmm_time, retime_records
 from crover_opt.runspec import RunSpec
 
 
-def _run_record(run: Path):
-    """The RunRecord of a finished run folder, its spec read from its metrics.json."""
+class _FolderRecord(RunRecord):
+    """A run folder's record, told apart from others by its folder (two folders may hold
+    the same spec: two sweeps, or runs that differ only in injected faults)."""
+
+    @property
+    def run_id(self) -> str:
+        return str(self.folder)
+
+
+def _run_record(run: Path) -> _FolderRecord:
+    """The record of a finished run folder, the scenario read from its metrics.json."""
     metrics = json.loads((run / "metrics.json").read_text())
     spec = RunSpec(metrics["scenario"], method=metrics.get("method", "crover"),
                    robots=metrics["n_robots"], alpha=metrics["alpha"],
                    kappa=metrics["kappa"], seed=metrics["seed"])
-    return load_record(run, spec)
+    return _FolderRecord(spec, metrics, folder=run.resolve())
 
 
 def retime_runs(runs: list[Path], repeats: int) -> list[dict]:
     """Every run's OptiGMM solves re-timed alone, ``repeats`` rounds over all runs
     (``crover_opt.reproduce.retime.retime_records`` timing the solve alone), with the
-    in-run record beside them."""
-    records = [_run_record(run) for run in runs]
-    ids = [r.run_id for r in records]
-    if len(set(ids)) < len(ids):
-        raise SystemExit("two of the runs given are the same run (scenario, method, size, "
-                         "alpha, kappa and seed)")
+    in-run record beside them.  Raises ValueError naming the runs that could not be
+    re-timed (no plan.json, no macro step, a state that does not plan)."""
+    records = list({r.run_id: r for r in map(_run_record, runs)}.values())   # each once
     retimed = retime_records(records, repeats, timed=optigmm_time)
+    missing = [r.folder.name for r in records if r.run_id not in retimed]
+    if missing:
+        raise ValueError(f"not re-timed: {', '.join(missing)} (see the warnings above)")
     out = []
-    for run, record in zip(runs, records, strict=True):
-        entry = retimed.get(record.run_id)
-        if entry is None:
-            continue                     # retime_records warned why
-        steps = plan_steps(run)
+    for record in records:
+        entry = retimed[record.run_id]
+        steps = record.plans()
         out.append({
-            "run": run.name,
+            "run": record.folder.name,
             "commit": (entry["code_commit"] or "unknown")[:7],
             "n_robots": record.metrics["n_robots"],
             "in_run_s": entry["in_run_optigmm_s"],
@@ -160,7 +167,10 @@ def main(argv=None) -> None:
                                                                      strict=True)) + ".\n"
             args.summary.write_text(text)
         return
-    out = retime_runs(args.runs, args.repeats)
+    try:
+        out = retime_runs(args.runs, args.repeats)
+    except ValueError as exc:
+        raise SystemExit(f"retime_plans.py: {exc}") from None
     for rec in out:
         print(f"{rec['run']}: step  K  iters(run/again)  in-run ms  re-timed ms")
         for k, (a, b, c, d, e) in enumerate(zip(rec["components"], rec["in_run_iterations"],

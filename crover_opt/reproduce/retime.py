@@ -92,9 +92,12 @@ def retime_records(records: list, rounds: int = ROUNDS, *, progress: bool = Fals
         try:
             steps = record.plans()
             states = [GaussianMixture.from_dict(step["state"]) for step in steps]
-            if states:
-                replays.append((record, record.spec.load_scenario(), states))
-                in_run[record.run_id] = [step["optigmm"]["time_s"] for step in steps]
+            if not states:
+                warnings.warn(f"{record.run_id}: not re-timed (plan.json holds no macro "
+                              "step)", stacklevel=2)
+                continue
+            replays.append((record, record.spec.load_scenario(), states))
+            in_run[record.run_id] = [step["optigmm"]["time_s"] for step in steps]
         except Exception as exc:   # noqa: BLE001  (one bad record must not stop the tables)
             warnings.warn(f"{record.run_id}: not re-timed ({type(exc).__name__}: {exc})",
                           stacklevel=2)

@@ -98,16 +98,20 @@ def test_a_run_that_cannot_be_re_planned_is_left_out_with_a_warning(tmp_path):
         assert rt.retime_records([a], rounds=1) == {}
 
 
-def test_each_state_keeps_the_median_over_rounds_of_what_timed_returns(tmp_path):
+def test_each_state_keeps_the_median_over_rounds_of_what_timed_returns(tmp_path,
+                                                                       monkeypatch):
     """``timed`` is what is timed: its seconds, median over the rounds per state; its SCP
     iterations, those of the first round; states replayed in order by a fresh planner each
     round."""
+    monkeypatch.setattr("crover_opt.macro.planner.MacroPlanner", lambda scenario: object())
     a = _record(tmp_path, "a", 1.0)
     states = [{"weights": [1.0], "means": [[x, 5.0]], "covariances": [[[1.0, 0], [0, 1.0]]]}
               for x in (5.0, 6.0)]
     steps = [{"state": s, "optigmm": {"time_s": 0.5 + k}} for k, s in enumerate(states)]
     (a.folder / "plan.json").write_text(json.dumps({"macro_steps": steps}))
-    seconds = iter([3.0, 30.0, 1.0, 10.0, 2.0, 20.0])      # round by round, state by state
+    # round by round, state by state: the median [3, 11], the mean [18, 17], the last
+    # round [50, 11]
+    seconds = iter([3.0, 30.0, 1.0, 10.0, 50.0, 11.0])
     seen = []
 
     def timed(planner, state):
@@ -115,11 +119,32 @@ def test_each_state_keeps_the_median_over_rounds_of_what_timed_returns(tmp_path)
         return next(seconds), 7 + len(seen)
 
     entry = rt.retime_records([a], rounds=3, timed=timed)[a.run_id]
-    assert entry["planning_s"] == [2.0, 20.0]
+    assert entry["planning_s"] == [3.0, 11.0]
     assert entry["iterations"] == [8, 9]
     assert entry["in_run_optigmm_s"] == [0.5, 1.5]
     assert [x for _, x in seen] == [5.0, 6.0] * 3
     assert len({id(p) for p, _ in seen}) == 3             # a fresh planner per round
+
+
+def test_a_run_without_macro_steps_is_left_out_with_a_warning(tmp_path):
+    a = _record(tmp_path, "a", 1.0)
+    (a.folder / "plan.json").write_text(json.dumps({"macro_steps": []}))
+    with pytest.warns(UserWarning, match="no macro step"):
+        assert rt.retime_records([a], rounds=1) == {}
+
+
+def test_optigmm_time_times_the_solve_alone():
+    """The solve and its iterations, nothing after it (no arrival test, no transport)."""
+    class Planner:
+        def plan(self, state):
+            assert state == "state"
+            return "problem", type("Result", (), {"iterations": 4})()
+
+        def at_target(self, planned):
+            raise AssertionError("optigmm_time must not test arrival")
+
+    seconds, iterations = rt.optigmm_time(Planner(), "state")
+    assert iterations == 4 and 0 <= seconds < 1
 
 
 def test_rounds_must_be_positive():
@@ -144,4 +169,5 @@ def test_re_planning_a_recorded_run_takes_its_own_scp_iterations(tmp_path):
     assert entry["iterations"] == [s["optigmm"]["iterations"] for s in plan]
     assert len(entry["planning_s"]) == len(plan) and min(entry["planning_s"]) > 0
     assert entry["rounds"] == 2
-    assert entry["run"] == rt._identity(record, last_code_commit())
+    assert entry["run"] == [record.metrics["git_commit"], record.metrics["t_s"],
+                            last_code_commit()]

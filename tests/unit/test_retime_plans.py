@@ -36,6 +36,53 @@ def test_summary_means_and_ratios():
     assert "abc1234" in text
 
 
+def _run_folder(path, seed: int, steps: int):
+    path.mkdir(parents=True)
+    (path / "metrics.json").write_text(json.dumps({
+        "scenario": "scenario1", "method": "crover", "n_robots": 25, "alpha": 0.05,
+        "kappa": 5.0, "seed": seed}))
+    state = {"weights": [0.5, 0.5], "means": [[1, 2], [3, 4]],
+             "covariances": [[[1, 0], [0, 1]]] * 2}
+    (path / "plan.json").write_text(json.dumps({"macro_steps": [
+        {"state": state, "optigmm": {"time_s": 0.1 * k, "iterations": k}}
+        for k in range(steps)]}))
+    return path
+
+
+def test_retime_runs_times_the_solve_alone_and_keeps_its_record_keys(tmp_path, monkeypatch):
+    """retime_runs hands its runs to retime_records with optigmm_time, one record per
+    folder (two sweeps' copies of one spec stay two), in the script's record keys; a run
+    retime_records left out stops it with the run's name."""
+    import scripts.retime_plans as rp
+    from crover_opt.reproduce import retime as rt
+
+    calls = {}
+
+    def fake(records, rounds, *, timed):
+        calls.update(rounds=rounds, timed=timed, ids=[r.run_id for r in records])
+        return {r.run_id: {"code_commit": "0123456789abcdef", "rounds": rounds,
+                           "in_run_optigmm_s": [0.5] * len(r.plans()),
+                           "planning_s": [0.25] * len(r.plans()),
+                           "iterations": [3] * len(r.plans())}
+                for r in records if r.folder.name != "empty"}
+
+    monkeypatch.setattr(rp, "retime_records", fake)
+    a = _run_folder(tmp_path / "one" / "scenario1-crover-n25", 0, steps=2)
+    b = _run_folder(tmp_path / "two" / "scenario1-crover-n25", 0, steps=3)
+    out = rp.retime_runs([a, b, a], repeats=4)
+    assert calls["timed"] is rt.optigmm_time and calls["rounds"] == 4
+    assert len(calls["ids"]) == 2                        # a given twice: once
+    assert [len(r["in_run_s"]) for r in out] == [2, 3]
+    first = out[0]
+    assert first == {"run": "scenario1-crover-n25", "commit": "0123456", "n_robots": 25,
+                     "in_run_s": [0.5, 0.5], "in_run_iterations": [0, 1],
+                     "components": [2, 2], "retimed_median_s": [0.25, 0.25],
+                     "retimed_iterations": [3, 3], "rounds": 4}
+    empty = _run_folder(tmp_path / "empty", 1, steps=0)
+    with pytest.raises(ValueError, match="not re-timed: empty"):
+        rp.retime_runs([a, empty], repeats=1)
+
+
 @pytest.mark.slow
 def test_retime_replays_a_recorded_run(tmp_path):
     from crover_opt.cli import main
