@@ -917,30 +917,33 @@ def _check_planning_grid(planner: PlannerConfig, derived: set[str], robot: Robot
                           "space: the planner has no Gaussian component; use a smaller spacing")
     tree = cKDTree(means)
     pairs = tree.query_pairs(radius, output_type="ndarray")
-    if len(pairs):
-        pairs = pairs[segments_clear(means[pairs[:, 0]], means[pairs[:, 1]], convex)]
+    if len(pairs):   # the graph's edges keep the GC means' clearance (build_transport_graph)
+        pairs = pairs[segments_clear(means[pairs[:, 0]], means[pairs[:, 1]], convex,
+                                     clearance=clearance)]
     n = len(means)
     adjacency = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, label = connected_components(adjacency, directed=False)
 
-    def parts_reached(points) -> list[set[int]]:
+    def parts_reached(points, keep: float = 0.0) -> list[set[int]]:
         """The grid parts each point links to (GCs within the radius, else the nearest one
-        in sight), as macro.transport links the target and the swarm's components."""
+        in sight, segments keeping ``keep``), as macro.transport links the target (with
+        the edges' clearance) and the swarm's components (without)."""
         out = []
         for p in np.atleast_2d(points):
             near = np.asarray(tree.query_ball_point(p, radius), dtype=int)
             if len(near):
                 near = near[segments_clear(np.repeat(p[None], len(near), 0), means[near],
-                                           convex)]
+                                           convex, clearance=keep)]
             if not len(near):
                 order = np.argsort(np.linalg.norm(means - p, axis=1))[:64]
-                seen = segments_clear(np.repeat(p[None], len(order), 0), means[order], convex)
+                seen = segments_clear(np.repeat(p[None], len(order), 0), means[order], convex,
+                                      clearance=keep)
                 near = order[seen][:1]
             out.append({int(label[j]) for j in near})
         return out
 
     goal = None
-    for j, parts in enumerate(parts_reached(target.means)):
+    for j, parts in enumerate(parts_reached(target.means, clearance)):
         if not parts:
             raise reader.fail(link_field, f"swarm.target.means[{j}] sees no grid point of the "
                               f"planner in a straight line {where}")

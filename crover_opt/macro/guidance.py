@@ -43,13 +43,27 @@ class GuidanceConfig:
     straggler_mahalanobis : robots farther than this from every component of p_k follow
         the transport graph on their own
     route_blocked : robots whose straight transport crosses an obstacle follow it too
+    path_clearance : robot radii a robot's path keeps from obstacles, or, where it is
+        nearer already, the robot's own clearance
+        (:func:`~crover_opt.macro.transport.segments_clear`): a straight transport that
+        would not keep it is routed along the graph, and a graph path drops the robot's
+        offset from its GC where it would not; 0: only crossing an obstacle counts.
+        12 (1.44 m for the bundled robots): the knee of a sweep of 0-16 on
+        narrow_passages and scenario2 (``docs/design-notes.md``, "Paths that keep
+        clear of walls"; ``results/path_clearance/``)
     apf : potential-field settings; None: :func:`apf_config_for` the map and robot
     """
 
     apf_period: float = 0.5
     straggler_mahalanobis: float = 3.0
     route_blocked: bool = True
+    path_clearance: float = 12.0
     apf: APFConfig | None = None
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.path_clearance) and self.path_clearance >= 0):
+            raise ValueError(f"path_clearance must be finite and >= 0, got "
+                             f"{self.path_clearance}")
 
 
 def apf_config_for(grid_spacing: float, radius: float) -> APFConfig:
@@ -148,9 +162,10 @@ class GMMGuidance:
         # robots: the last 1093 packed at 0.51 against one obstacle's face). They are led
         # around it along the graph as the stragglers are.
         blocked = np.zeros_like(stray)
+        clearance = cfg.path_clearance * model.radius
         if cfg.route_blocked:
             blocked[~stray] = ~segments_clear(p_now[~stray], ends[~stray],
-                                              planner.graph.obstacles)
+                                              planner.graph.obstacles, clearance=clearance)
         stray |= blocked
         if np.any(stray):
             budget = STRAGGLER_SPEED_SHARE * model.v_max * steps * model.dt
@@ -158,7 +173,7 @@ class GMMGuidance:
             to_go = None if peak <= 0 else congested_cost_to_go(
                 p_now, planner.graph, model.radius, planner.settings.grid_spacing, peak)
             carrier[:, stray] = straggler_paths(p_now[stray], planner.graph, budget, n_apf,
-                                                to_go=to_go)
+                                                to_go=to_go, clearance=clearance)
         waypoints = apf_waypoints(p_now, mixtures, model.radius, self.obstacles, self.apf,
                                   carrier=carrier)
         t_waypoints = time.perf_counter() - t0

@@ -65,13 +65,30 @@ def macro_step_duration(planner, robot) -> float:
     return transport_radius(planner, robot) / (TRACKING_SPEED_FRACTION * robot.v_max)
 
 
-def segments_clear(starts: np.ndarray, ends: np.ndarray, obstacles) -> np.ndarray:
-    """Whether each segment ``starts[i] -> ends[i]`` misses every obstacle, ``(E,)``."""
+def segments_clear(starts: np.ndarray, ends: np.ndarray, obstacles, *,
+                   clearance: float = 0.0) -> np.ndarray:
+    """Whether each segment ``starts[i] -> ends[i]`` misses every obstacle, ``(E,)``.
+
+    With ``clearance`` > 0 a segment must also keep that distance from every obstacle, or,
+    where its start is nearer than that, the start's distance: a robot's disc of radius
+    ``clearance`` moved along it touches nothing it was not already closer to (a path
+    leading away from a wall is clear; one that cuts a corner, or ends nearer a wall than
+    the clearance, is not).
+    """
     starts = np.atleast_2d(starts)
     ends = np.atleast_2d(ends)
     clear = np.ones(len(starts), dtype=bool)
     if not obstacles or len(starts) == 0:
         return clear
+    if clearance > 0:
+        from ..geometry import union_signed_distance
+
+        lines = shapely.linestrings(np.stack([starts, ends], axis=1))
+        gap = np.full(len(lines), np.inf)
+        for obstacle in obstacles:
+            gap = np.minimum(gap, shapely.distance(lines, obstacle.to_shapely()))
+        own = union_signed_distance(starts, obstacles)
+        return (gap > 0) & (gap >= np.minimum(clearance, own) - 1e-9)
     moving = np.any(starts != ends, axis=1)
     lines = shapely.linestrings(np.stack([starts[moving], ends[moving]], axis=1))
     hit = np.zeros(len(lines), dtype=bool)
@@ -122,22 +139,28 @@ class TransportGraph:
         return self.indptr[nodes + 1] - self.indptr[nodes]
 
 
-def _neighbour_pairs(points_a, points_b, radius, obstacles):
-    """All pairs (i, j) with |a_i - b_j| <= radius and a clear segment."""
+def _neighbour_pairs(points_a, points_b, radius, obstacles, clearance: float = 0.0):
+    """All pairs (i, j) with |a_i - b_j| <= radius and a clear segment (keeping
+    ``clearance``, :func:`segments_clear`)."""
     tree_b = cKDTree(points_b)
     lists = tree_b.query_ball_point(points_a, radius)
     counts = np.array([len(x) for x in lists])
     rows = np.repeat(np.arange(len(points_a)), counts)
     cols = np.fromiter((j for x in lists for j in x), dtype=int, count=int(counts.sum()))
-    ok = segments_clear(points_a[rows], points_b[cols], obstacles)
+    ok = segments_clear(points_a[rows], points_b[cols], obstacles, clearance=clearance)
     return rows[ok], cols[ok]
 
 
 def build_transport_graph(gcs: GCSet, target: GaussianMixture, radius: float,
-                          obstacles=()) -> TransportGraph:
-    """Neighbours within ``radius``, W2^2 edge costs and Dijkstra terminal costs."""
+                          obstacles=(), *, clearance: float = 0.0) -> TransportGraph:
+    """Neighbours within ``radius``, W2^2 edge costs and Dijkstra terminal costs.
+
+    An edge is a segment a robot can follow: it keeps ``clearance`` (metres, the room the
+    GC means leave a robot) from every obstacle (:func:`segments_clear`), so that no hop
+    cuts an obstacle's corner closer than its GCs stand to it.
+    """
     obstacles = tuple(obstacles)
-    rows, cols = _neighbour_pairs(gcs.means, gcs.means, radius, obstacles)
+    rows, cols = _neighbour_pairs(gcs.means, gcs.means, radius, obstacles, clearance)
     order = np.lexsort((cols, rows))
     rows, cols = rows[order], cols[order]
     cost = _pair_w2(gcs.means, gcs.covariances, rows, gcs.means, gcs.covariances, cols)
@@ -149,12 +172,13 @@ def build_transport_graph(gcs: GCSet, target: GaussianMixture, radius: float,
     # Target components as extra nodes, linked to the GCs within the radius (or, when none
     # is, to the nearest reachable GCs), so that Dijkstra ends exactly at each target.
     t = target.n_components
-    t_rows, t_cols = _neighbour_pairs(target.means, gcs.means, radius, obstacles)
+    t_rows, t_cols = _neighbour_pairs(target.means, gcs.means, radius, obstacles, clearance)
     for n in range(t):
         if not np.any(t_rows == n):
             order_n = np.argsort(np.linalg.norm(gcs.means - target.means[n], axis=1))
             for m in order_n:
-                if segments_clear(target.means[n:n + 1], gcs.means[m:m + 1], obstacles)[0]:
+                if segments_clear(target.means[n:n + 1], gcs.means[m:m + 1], obstacles,
+                                  clearance=clearance)[0]:
                     t_rows = np.append(t_rows, n)
                     t_cols = np.append(t_cols, m)
                     break
@@ -277,7 +301,7 @@ def congested_cost_to_go(points, graph: TransportGraph, robot_radius: float,
 
 
 def straggler_paths(points, graph, budget: float, n_steps: int, *,
-                    to_go=None) -> np.ndarray:
+                    to_go=None, clearance: float = 0.0) -> np.ndarray:
     """Paths along the transport graph toward the target for robots far from the swarm.
 
     A robot that no component of the swarm's mixture accounts for (a straggler) is planned
@@ -292,6 +316,11 @@ def straggler_paths(points, graph, budget: float, n_steps: int, *,
     ``to_go`` ``(G,)`` replaces the cost-to-go ``min_n Q(., n)`` (e.g.
     :func:`congested_cost_to_go`; its hop costs stay ``W2^2``).
 
+    ``clearance`` (metres, see :func:`segments_clear`): the first GC must be seen with that
+    clearance, and from the first leg of the path that would not keep it on, the robot's
+    offset is dropped (the path runs through the GC means: a robot beside a passage's wall
+    is not led along it).
+
     Returns the paths sampled at ``n_steps + 1`` evenly spaced arc lengths,
     ``(n_steps + 1, n, 2)``.
     """
@@ -302,7 +331,8 @@ def straggler_paths(points, graph, budget: float, n_steps: int, *,
     dens = gcs.component_pdfs(p)
     ranked = np.argsort(-dens, axis=1, kind="stable")[:, :16]
     seen = segments_clear(np.repeat(p, ranked.shape[1], axis=0),
-                          gcs.means[ranked.ravel()], graph.obstacles).reshape(ranked.shape)
+                          gcs.means[ranked.ravel()], graph.obstacles,
+                          clearance=clearance).reshape(ranked.shape)
     to_go = graph.terminal_cost.min(axis=1) if to_go is None else np.asarray(to_go)
     # Of those within a transport radius, the one of least cost-to-go: a straggler's first
     # GC never lies behind it, so its path makes progress from one macro step to the next.
@@ -311,11 +341,10 @@ def straggler_paths(points, graph, budget: float, n_steps: int, *,
     first = np.where(np.isfinite(score).any(axis=1), np.argmin(score, axis=1),
                      np.where(seen.any(axis=1), np.argmax(seen, axis=1), 0))
     here = ranked[np.arange(len(p)), first]
-    out = np.empty((n_steps + 1, len(p), 2))
+    paths, offsets = [], 0.5 * (p - gcs.means[here])
     for k, g in enumerate(here):
-        offset = 0.5 * (p[k] - gcs.means[g])
-        corners = [p[k], gcs.means[g] + offset]
-        length = np.linalg.norm(corners[1] - corners[0])
+        hops = [g]
+        length = np.linalg.norm(gcs.means[g] + offsets[k] - p[k])
         while length < budget:
             nbrs = graph.indices[graph.indptr[g]:graph.indptr[g + 1]]
             cost = graph.edge_cost[graph.indptr[g]:graph.indptr[g + 1]] + to_go[nbrs]
@@ -323,8 +352,27 @@ def straggler_paths(points, graph, budget: float, n_steps: int, *,
             best = int(np.argmin(cost))
             if not np.isfinite(cost[best]) or to_go[nbrs[best]] >= to_go[g]:
                 break                           # the bottom of the cost-to-go: arrived
+            length += np.linalg.norm(gcs.means[nbrs[best]] - gcs.means[g])
             g = nbrs[best]
-            corners.append(gcs.means[g] + offset)
-            length += np.linalg.norm(corners[-1] - corners[-2])
-        out[:, k] = polyline_points(np.array(corners), min(budget, length), n_steps)
+            hops.append(g)
+        paths.append(hops)
+    corners = [np.vstack([p[k], gcs.means[hops] + offsets[k]])
+               for k, hops in enumerate(paths)]
+    if clearance > 0 and graph.obstacles:
+        # every leg of every path in one test; from a leg that would not keep the clearance
+        # on, the path runs through the means
+        legs = np.concatenate([c[:-1] for c in corners])
+        ends = np.concatenate([c[1:] for c in corners])
+        clear = segments_clear(legs, ends, graph.obstacles, clearance=clearance)
+        start = 0
+        for k, c in enumerate(corners):
+            ok = clear[start:start + len(c) - 1]
+            start += len(c) - 1
+            if not ok.all():
+                first = int(np.argmin(ok)) + 1  # the corner the first bad leg ends at
+                c[first:] -= offsets[k]
+    out = np.empty((n_steps + 1, len(p), 2))
+    for k, c in enumerate(corners):
+        length = float(np.sum(np.linalg.norm(np.diff(c, axis=0), axis=1)))
+        out[:, k] = polyline_points(c, min(budget, length), n_steps)
     return out

@@ -59,7 +59,8 @@ def test_robots_whose_transport_crosses_an_obstacle_are_routed(blocked_step):
     coupling, planned = first_transport(problem, result)
     ends = transport_targets(p, state, planned, coupling)
     stray = state.mahalanobis(p).min(axis=1) > guidance.config.straggler_mahalanobis
-    blocked = ~stray & ~segments_clear(p, ends, obstacles)
+    clearance = guidance.config.path_clearance * guidance.model.radius
+    blocked = ~stray & ~segments_clear(p, ends, obstacles, clearance=clearance)
     assert step.record["blocked"] == blocked.sum() > 0
     assert step.record["stragglers"] == (stray | blocked).sum()
     # Their waypoints are the graph's paths, not the straight transport.
@@ -67,10 +68,17 @@ def test_robots_whose_transport_crosses_an_obstacle_are_routed(blocked_step):
     steps = step.steps
     n_apf = len(step.waypoints) - 1
     budget = STRAGGLER_SPEED_SHARE * model.v_max * steps * model.dt
-    routed = straggler_paths(p[stray | blocked], planner.graph, budget, n_apf)
+    routed = straggler_paths(p[stray | blocked], planner.graph, budget, n_apf,
+                             clearance=clearance)
     np.testing.assert_allclose(step.waypoints[:, stray | blocked], routed, atol=1e-9)
     # Every straight transport crosses; of the graph's paths, fewer do.
     assert _legs_crossing(step.waypoints[:, blocked], obstacles).sum() < blocked.sum()
+
+
+def test_path_clearance_is_checked():
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="path_clearance"):
+            GuidanceConfig(path_clearance=bad)
 
 
 def test_routing_can_be_switched_off(blocked_step):

@@ -247,6 +247,90 @@ def test_stragglers_go_round_a_crowd(scenario2_graph):
                                plain)
 
 
+def _clearance_along(starts, ends, obstacles, samples: int = 4001) -> np.ndarray:
+    """The smallest distance to the obstacles over each segment, by dense sampling (an
+    upper bound of the exact one, within half a sample spacing)."""
+    t = np.linspace(0.0, 1.0, samples)[:, None, None]
+    points = starts[None] + t * (ends - starts)[None]
+    return union_signed_distance(points.reshape(-1, 2), obstacles).reshape(
+        samples, len(starts)).min(axis=0)
+
+
+def test_segments_keeping_a_clearance_against_sampling():
+    """segments_clear(clearance=c) against the distance along each segment sampled densely:
+    clear when the segment keeps min(c, its start's own clearance) and crosses nothing;
+    with c = 0 only a crossing counts."""
+    box = Polygon.from_vertices([[4, 4], [6, 4], [6, 6], [4, 6]])
+    notch = Polygon.from_vertices([[7, 1], [9, 1], [9, 2], [7, 2]])
+    obstacles = (box, notch)
+    rng = np.random.default_rng(7)
+    starts = rng.uniform(0.0, 10.0, size=(1000, 2))
+    ends = starts + rng.normal(0.0, 2.5, size=(1000, 2))
+    for c in (0.0, 0.1, 0.5):
+        got = segments_clear(starts, ends, obstacles, clearance=c)
+        along = _clearance_along(starts, ends, obstacles, samples=2001)
+        own = union_signed_distance(starts, obstacles)
+        need = np.minimum(c, own) if c > 0 else np.zeros(len(own))
+        margin = along - np.maximum(need, 0.0)
+        # the sampled distance overstates the exact one by at most ~ (length / samples)^2
+        # (undecided too: a segment whose nearest point is its start, margin 0)
+        decided = np.abs(margin) > 2e-3
+        want = (along > 0) & (margin >= 0) if c > 0 else along > 0
+        assert np.array_equal(got[decided], want[decided]), c
+        assert want[decided].sum() > 100 and (~want[decided]).sum() > 100
+    # a segment leading away from a wall it starts near is clear; one ending nearer is not
+    away = segments_clear(np.array([[3.95, 5.0]]), np.array([[2.0, 5.0]]), obstacles,
+                          clearance=0.5)
+    closer = segments_clear(np.array([[2.0, 5.0]]), np.array([[3.95, 5.0]]), obstacles,
+                            clearance=0.5)
+    assert away[0] and not closer[0]
+
+
+def test_graph_edges_keep_the_clearance_of_the_gc_means():
+    """With clearance c no edge of the transport graph comes nearer an obstacle than c (or
+    than its own ends), and some edge that crossed nothing but cut a corner is gone."""
+    wall = Polygon.from_vertices([[14, 0], [16, 0], [16, 3.9], [14, 3.9]])
+    gcs = build_gc_set((0.0, 30.0, 0.0, 10.0), (wall,), spacing=1.0, kappa=5.0,
+                       margin=0.12, cache=False)
+    target = GaussianMixture([1.0], [[25.0, 5.0]], [np.eye(2)])
+    bare = build_transport_graph(gcs, target, 1.5, (wall,))
+    kept = build_transport_graph(gcs, target, 1.5, (wall,), clearance=0.24)
+
+    def edges(graph):
+        rows = np.repeat(np.arange(graph.gcs.size), np.diff(graph.indptr))
+        moving = rows != graph.indices
+        return rows[moving], graph.indices[moving]
+
+    rows, cols = edges(kept)
+    along = _clearance_along(gcs.means[rows], gcs.means[cols], (wall,))
+    own = union_signed_distance(gcs.means[rows], (wall,))
+    assert np.all(along >= np.minimum(0.24, own) - 1e-3)
+    b_rows, b_cols = edges(bare)
+    assert len(rows) < len(b_rows)
+    cut = _clearance_along(gcs.means[b_rows], gcs.means[b_cols], (wall,)) < 0.24 - 1e-3
+    assert cut.any() and np.isfinite(kept.terminal_cost).all()
+
+
+def test_a_straggler_beside_a_wall_is_led_through_the_gc_means():
+    """A robot offset toward a passage's wall keeps half its offset along its graph path
+    (clearance 0), and runs through the GC means from the leg that would not keep the
+    clearance on; its path then keeps the clearance it started with."""
+    walls = (Polygon.from_vertices([[14, 0], [16, 0], [16, 3.9], [14, 3.9]]),
+             Polygon.from_vertices([[14, 5.1], [16, 5.1], [16, 10], [14, 10]]))
+    gcs = build_gc_set((0.0, 30.0, 0.0, 10.0), walls, spacing=1.0, kappa=5.0, margin=0.12,
+                       cache=False)
+    target = GaussianMixture([1.0], [[25.0, 4.5]], [np.eye(2)])
+    graph = build_transport_graph(gcs, target, 1.5, walls, clearance=0.24)
+    robot = np.array([[13.5, 3.6]])       # before the wall, below the passage's mouth
+    plain = straggler_paths(robot, graph, 6.0, 60)[:, 0]
+    kept = straggler_paths(robot, graph, 6.0, 60, clearance=0.24)[:, 0]
+    inside = (plain[:, 0] > 14.0) & (plain[:, 0] < 16.0)
+    assert inside.any()
+    assert union_signed_distance(plain[inside], walls).min() < 0.24
+    assert union_signed_distance(kept[(kept[:, 0] > 14) & (kept[:, 0] < 16)],
+                                 walls).min() >= 0.24 - 1e-9
+
+
 def _nearest_gc(means, points):
     """The GC of nearest mean of each point."""
     return np.argmin(np.linalg.norm(points[:, None] - means[None], axis=2), axis=1)
