@@ -105,17 +105,10 @@ def markdown(rows: list[dict], command: str, *, merged: bool = False) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write_json(path: str, rows: list[dict]) -> None:
-    """The rows so far, replaced whole (a write cut short leaves the last good file)."""
-    import os
-
-    with open(path + ".tmp", "w") as fh:
-        json.dump(rows, fh, indent=1)
-    os.replace(path + ".tmp", path)
-
-
 def main(argv=None) -> None:
     from tqdm import tqdm
+
+    from crover_opt.atomic import atomic_write_json
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="narrow_passages")
@@ -149,7 +142,7 @@ def main(argv=None) -> None:
             rows.append(future.result())
             r = rows[-1]
             if args.json:   # after every run: an interrupted sweep keeps what it made
-                _write_json(args.json, rows)
+                atomic_write_json(args.json, rows)
             tqdm.write(f"{r['scenario']} alpha {r['alpha']:g} kappa {r['kappa']:g} "
                        f"clearance {r['clearance']:g} seed {r['seed']}: ok {r['success']}"
                        f", t_dest {r['t_dest_s']}, median d_io {r['median_dio_m']:.3f}, "
@@ -160,7 +153,7 @@ def main(argv=None) -> None:
         pool.shutdown(wait=False, cancel_futures=True)
     command = " ".join(["scripts/path_clearance_sweep.py", *sys.argv[1:]])
     if args.json:
-        _write_json(args.json, rows)
+        atomic_write_json(args.json, rows)
     text = markdown(rows, command)
     print(text)
     if args.markdown:
