@@ -30,7 +30,8 @@ for round in 1 2; do
     wt=$(realpath -m "$ROOT/../wt_$c")
     run=$OUT/${c}_r$round
     (cd /tmp && PYTHONPATH=$wt $PY -m crover_opt.cli run scenario1 --robots 1000 \
-        "${EXTRA[@]}" --out "$run" --force > "$run.log" 2>&1)
+        "${EXTRA[@]}" --out "$run" --force > "$run.log" 2>&1) || true  # a run stopped at a bound
+    [ -f "$run/metrics.json" ] || { echo "$c: no metrics.json, see $run.log" >&2; exit 1; }
     $PY - "$run/metrics.json" "$c" "$round" <<'EOF'
 import json, sys
 m = json.load(open(sys.argv[1]))
