@@ -43,10 +43,16 @@ print(json.dumps({"placement_s": t1 - t0, "em_s": t2 - t1}))
 
 
 def measure(scenario: str, robots: int, out: Path, macro_steps: int | None,
-            max_wall_time: float | None = None) -> dict:
+            max_wall_time: float | None = None, *, env: dict | None = None,
+            cwd: Path | None = None) -> dict:
+    """One size's set-up and run, each in a fresh process (``env``, ``cwd``: theirs; e.g.
+    ``PYTHONPATH`` of another checkout and a folder outside this one, as
+    ``scripts/tc_by_run_code.py`` does)."""
     folder = out / f"n{robots}"
+    out.mkdir(parents=True, exist_ok=True)
     setup = json.loads(subprocess.run([sys.executable, "-c", SETUP, scenario, str(robots)],
-                                      capture_output=True, text=True, check=True).stdout)
+                                      capture_output=True, text=True, check=True,
+                                      env=env, cwd=cwd).stdout)
     wall = None
     if not (folder / "metrics.json").exists():
         cmd = [sys.executable, "-m", "crover_opt.cli", "run", scenario, "--robots", str(robots),
@@ -57,7 +63,7 @@ def measure(scenario: str, robots: int, out: Path, macro_steps: int | None,
             cmd += ["--max-wall-time", str(max_wall_time)]
         t0 = time.perf_counter()
         with open(out / f"n{robots}.log", "w") as log:   # the table alone on stdout
-            done = subprocess.run(cmd, check=False, stdout=log)
+            done = subprocess.run(cmd, check=False, stdout=log, env=env, cwd=cwd)
         if done.returncode not in (0, 3):     # 3: finished, not every robot arrived
             raise RuntimeError(f"crover run failed ({done.returncode}): {' '.join(cmd)}")
         wall = time.perf_counter() - t0
@@ -100,7 +106,6 @@ def main(argv=None) -> int:
     ap.add_argument("--max-wall-time", type=float, default=None,
                     help="wall seconds per run: a partial run is written and measured")
     args = ap.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
     rows = [measure(args.scenario, n, args.out, args.max_macro_steps, args.max_wall_time)
             for n in args.robots]
     print(f"{args.scenario}, one process per size (`scripts/scaling_parts.py`); the controller's"
