@@ -151,6 +151,11 @@ class PlannerConfig:
     transport_radius: float | None = None  # metres; None: derived from v_max and the step
     macro_step: float | None = None        # seconds of simulated time per macro step
 
+    def mean_clearance(self, robot_radius: float) -> float:
+        """How far GC means, and the transport graph's edges, keep from every obstacle:
+        ``gc_clearance``, or the robot's radius when it is unset."""
+        return robot_radius if self.gc_clearance is None else self.gc_clearance
+
 
 @dataclass(frozen=True)
 class ControllerConfig:
@@ -906,8 +911,7 @@ def _check_planning_grid(planner: PlannerConfig, derived: set[str], robot: Robot
         raise reader.fail(which, f"a macro step of {step:g} s is shorter than one controller "
                           f"step (controller.dt = {controller.dt:g} s)")
     means = grid_means(workspace.bounds, spacing)
-    clearance = getattr(planner, "gc_clearance", None)
-    clearance = robot.radius if clearance is None else clearance
+    clearance = planner.mean_clearance(robot.radius)
     convex = tuple(piece for o in obstacles for piece in o.convex_pieces)
     if convex:
         means = means[union_signed_distance(means, convex) >= clearance]

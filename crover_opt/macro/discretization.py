@@ -329,10 +329,9 @@ def gc_set_for_scenario(scenario, *, kappa: float | None = None, cache: bool = T
     planner = scenario.planner
     radius = scenario.swarm.robot.radius
     lb, ub = covariance_bounds(planner.grid_spacing, radius)
-    clearance = planner.gc_clearance
     return build_gc_set(scenario.workspace.bounds, scenario.convex_obstacles,
                         spacing=planner.grid_spacing,
                         kappa=planner.kappa if kappa is None else kappa,
-                        margin=radius if clearance is None else clearance,
+                        margin=planner.mean_clearance(radius),
                         power=planner.risk_weight_power,
                         lb=lb, ub=ub, cache=cache)

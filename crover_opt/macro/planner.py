@@ -54,10 +54,9 @@ class MacroPlanner:
         self.gcs: GCSet = gc_set_for_scenario(scenario, kappa=kappa)
         self.radius = transport_radius(self.settings, self.swarm.robot)
         self.step_duration = macro_step_duration(self.settings, self.swarm.robot)
-        clearance = self.settings.gc_clearance
         self.graph: TransportGraph = build_transport_graph(
             self.gcs, self.swarm.target, self.radius, self.obstacles,
-            clearance=self.swarm.robot.radius if clearance is None else clearance)
+            clearance=self.settings.mean_clearance(self.swarm.robot.radius))
         self._previous: tuple | None = None
 
     def problem(self, state: GaussianMixture) -> MacroProblem:

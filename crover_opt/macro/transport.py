@@ -19,6 +19,7 @@ import shapely
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
+from ..geometry import union_signed_distance
 from ..gmm import GaussianMixture
 from ..guidance import polyline_points
 from .discretization import GCSet
@@ -81,8 +82,6 @@ def segments_clear(starts: np.ndarray, ends: np.ndarray, obstacles, *,
     if not obstacles or len(starts) == 0:
         return clear
     if clearance > 0:
-        from ..geometry import union_signed_distance
-
         lines = shapely.linestrings(np.stack([starts, ends], axis=1))
         gap = np.full(len(lines), np.inf)
         for obstacle in obstacles:
@@ -99,7 +98,6 @@ def segments_clear(starts: np.ndarray, ends: np.ndarray, obstacles, *,
     clear[moving] = ~hit
     points = ~moving
     if np.any(points):
-        from ..geometry import union_signed_distance
         clear[points] = union_signed_distance(starts[points], obstacles) > 0
     return clear
 
