@@ -11,9 +11,11 @@ metres and the results are ``(n,)`` distances and ``(n, 2)`` unit normals.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
+import numba
 import numpy as np
 import shapely
 from shapely.geometry import LinearRing
@@ -183,32 +185,8 @@ def signed_distance(points, polygon: Polygon) -> tuple[np.ndarray, np.ndarray]:
         outward direction in which ``sd`` grows.  On the boundary (``sd = 0``) it is the
         outward normal of the closest edge.
     """
-    pts = _as_points(points)
-    v = polygon.vertices
-    a = v[None, :, :]
-    edge = (np.roll(v, -1, axis=0) - v)[None, :, :]
-    rel = pts[:, None, :] - a
-    t = np.clip(np.einsum("nmk,nmk->nm", rel, edge) / np.einsum("nmk,nmk->nm", edge, edge),
-                0.0, 1.0)
-    diff = rel - t[..., None] * edge  # p - o for each edge's closest point o
-    dist2 = np.einsum("nmk,nmk->nm", diff, diff)
-    closest = np.argmin(dist2, axis=1)
-    rows = np.arange(len(pts))
-    d = np.sqrt(dist2[rows, closest])
-    inside = points_in_polygon(pts, v)
-    sd = np.where(inside, -d, d)
-
-    offset = diff[rows, closest]
-    scale = max(1.0, float(np.abs(v).max()))
-    on_boundary = d <= 1e-12 * scale
-    with np.errstate(divide="ignore", invalid="ignore"):
-        normal = np.where(inside[:, None], -1.0, 1.0) * offset / d[:, None]
-    if np.any(on_boundary):
-        e = edge[0, closest[on_boundary]]
-        outward = np.stack([e[:, 1], -e[:, 0]], axis=1)  # right of a CCW edge is outside
-        normal[on_boundary] = outward / np.linalg.norm(outward, axis=1, keepdims=True)
-        sd[on_boundary] = 0.0
-    return sd, normal
+    sd, normal = signed_distances(points, (polygon,))
+    return sd[0], normal[0]
 
 
 def signed_distances(points, polygons) -> tuple[np.ndarray, np.ndarray]:
@@ -216,12 +194,58 @@ def signed_distances(points, polygons) -> tuple[np.ndarray, np.ndarray]:
 
     Returns ``sd`` of shape ``(n_polygons, n)`` and ``normal`` of shape ``(n_polygons, n, 2)``.
     """
-    pts = _as_points(points)
+    pts = np.ascontiguousarray(_as_points(points))
     polys = list(polygons)
-    sd = np.empty((len(polys), len(pts)))
-    normal = np.empty((len(polys), len(pts), 2))
-    for i, poly in enumerate(polys):
-        sd[i], normal[i] = signed_distance(pts, poly)
+    if not polys:
+        return np.empty((0, len(pts))), np.empty((0, len(pts), 2))
+    vertices = np.concatenate([poly.vertices for poly in polys]).astype(float, copy=False)
+    starts = np.cumsum([0] + [len(poly.vertices) for poly in polys]).astype(np.int64)
+    # "on the boundary": within 1e-12 of the polygon's coordinates' magnitude
+    scales = np.array([max(1.0, float(np.abs(poly.vertices).max())) for poly in polys])
+    return _signed_distances(pts, np.ascontiguousarray(vertices), starts, scales)
+
+
+@numba.njit(cache=True, parallel=True)
+def _signed_distances(pts, vertices, starts, scales):
+    """Eqs. (3)-(4) for every point (over the cores) and polygon: per edge the closest
+    point ``o = a + t e`` (``t`` clipped to [0, 1]), the first nearest edge kept, and the
+    crossing-number test for the sign (strict interior up to boundary ties, as
+    :func:`points_in_polygon`).  Within ``1e-12 scale`` of the boundary the normal is the
+    closest edge's outward normal (right of a counter-clockwise edge) and ``sd = 0``."""
+    n_poly, n = len(starts) - 1, len(pts)
+    sd = np.empty((n_poly, n))
+    normal = np.empty((n_poly, n, 2))
+    for i in numba.prange(n):
+        px, py = pts[i, 0], pts[i, 1]
+        for k in range(n_poly):
+            first, last = starts[k], starts[k + 1]
+            best, bx, by, best_edge = np.inf, 0.0, 0.0, first
+            inside = False
+            for a in range(first, last):
+                b = a + 1 if a + 1 < last else first
+                ax, ay = vertices[a, 0], vertices[a, 1]
+                ex, ey = vertices[b, 0] - ax, vertices[b, 1] - ay
+                rx, ry = px - ax, py - ay
+                t = min(max((rx * ex + ry * ey) / (ex * ex + ey * ey), 0.0), 1.0)
+                dx, dy = rx - t * ex, ry - t * ey
+                d2 = dx * dx + dy * dy
+                if d2 < best:
+                    best, bx, by, best_edge = d2, dx, dy, a
+                if (ay > py) != (vertices[b, 1] > py):
+                    if px < ax + (py - ay) * ex / ey:
+                        inside = not inside
+            d = math.sqrt(best)
+            if d <= 1e-12 * scales[k]:
+                a = best_edge
+                b = a + 1 if a + 1 < last else first
+                ex, ey = vertices[b, 0] - vertices[a, 0], vertices[b, 1] - vertices[a, 1]
+                length = math.sqrt(ex * ex + ey * ey)
+                sd[k, i] = 0.0
+                normal[k, i, 0], normal[k, i, 1] = ey / length, -ex / length
+            else:
+                sign = -1.0 if inside else 1.0
+                sd[k, i] = sign * d
+                normal[k, i, 0], normal[k, i, 1] = sign * bx / d, sign * by / d
     return sd, normal
 
 

@@ -170,12 +170,15 @@ class FastDMPC:
         e = self._blocking
         nb = e.shape[1]
         psens_b = ssens[:, :, :2]                               # (R, N, 2, nb)
-        pmat = psens_b.reshape(r, 2 * n, nb)                    # (R, 2N, nb)
-        resid = (p_bar - ref).reshape(r, 2 * n)
-        if self._altitude is not None:   # the quadrotor also tracks its flight altitude
+        # The tracked outputs (the planar position, and the quadrotor's altitude) and
+        # their residuals along the nominal trajectory, (R, N, n_tracked).
+        if self._altitude is None:
+            tracked, resid = _PLANAR, p_bar - ref
+        else:
             alt = self.model.capabilities.altitude_index
-            pmat = np.concatenate([pmat, ssens[:, :, alt]], axis=1)
-            resid = np.concatenate([resid, xs[:, 1:, alt] - self._altitude], axis=1)
+            tracked = np.array([0, 1, alt], dtype=np.int64)
+            resid = np.concatenate([p_bar - ref, xs[:, 1:, alt, None] - self._altitude],
+                                   axis=2)
 
         # Input-rate matrix D (shared): (D u)_k = u_k - u_{k-1}, u_{-1} = u_prev.
         d = np.eye(nv) - np.eye(nv, k=-nu)
@@ -183,11 +186,13 @@ class FastDMPC:
         d0 = np.zeros((r, nv))
         d0[:, :nu] = self.u_prev
         reg = e.T @ (2 * cfg.r_input * np.eye(nv) + 2 * cfg.r_rate * (d.T @ d)) @ e
-        h = 2 * cfg.q_track * (pmat.transpose(0, 2, 1) @ pmat) + reg
         hover = np.tile(self.hover, n)[None]
-        g = 2 * cfg.q_track * (pmat.transpose(0, 2, 1) @ resid[..., None])[..., 0] \
-            + (2 * cfg.r_input * (u_flat - hover)
-               + 2 * cfg.r_rate * ((u_flat @ d.T) - d0) @ d) @ e
+        # H = 2 q P^T P + reg, g = 2 q P^T resid + the input terms, P the tracked outputs'
+        # sensitivities (compiled: numpy's stacked products call BLAS per robot).
+        h, g = _tracking_terms(ssens, tracked, np.ascontiguousarray(resid),
+                               2.0 * cfg.q_track, np.ascontiguousarray(reg))
+        g += (2 * cfg.r_input * (u_flat - hover)
+              + 2 * cfg.r_rate * ((u_flat @ d.T) - d0) @ d) @ e
 
         # Constraint rows C = [I; G]: the input box (identity, never formed: each block's
         # bound is the tightest over its steps), then G with ORCA on the first move and the
@@ -289,7 +294,7 @@ class FastDMPC:
         u_new = np.clip(u_flat + x @ e.T, np.tile(model.input_lower, n),
                         np.tile(model.input_upper, n))
         u_new = u_new.reshape(r, n, nu)
-        positions = p_bar + (psens_b @ x[:, None, :, None])[..., 0]
+        positions = _predicted_positions(p_bar, ssens, np.ascontiguousarray(x))
         braked = violation > self.brake_residual
         if np.any(braked):
             u_new[braked] = self.hover
@@ -346,6 +351,50 @@ class FastDMPC:
                       np.ascontiguousarray(normal, dtype=float),
                       np.ascontiguousarray(offset, dtype=float), c, b)
         return c, b
+
+
+# --- the tracking terms and the predicted positions, compiled ---------------------------
+_PLANAR = np.array([0, 1], dtype=np.int64)
+
+
+@numba.njit(cache=True, parallel=True)
+def _tracking_terms(sens, tracked, resid, weight, reg):
+    """Per robot ``H = weight P^T P + reg`` and ``g = weight P^T resid``, where ``P``'s rows
+    are ``sens[i, k, tracked[t]]`` (the outputs' sensitivities to the input blocks) and
+    ``resid[i, k, t]`` the outputs' residuals, ``(R, nb, nb)`` and ``(R, nb)``."""
+    r, n, _, nb = sens.shape
+    h = np.zeros((r, nb, nb))
+    g = np.zeros((r, nb))
+    for i in numba.prange(r):
+        for k in range(n):
+            for t in range(tracked.shape[0]):
+                o = tracked[t]
+                res = resid[i, k, t]
+                for a in range(nb):
+                    ra = sens[i, k, o, a]
+                    g[i, a] += ra * res
+                    for b in range(nb):      # the full square: H exactly symmetric
+                        h[i, a, b] += ra * sens[i, k, o, b]
+        for a in range(nb):
+            g[i, a] *= weight
+            for b in range(nb):
+                h[i, a, b] = weight * h[i, a, b] + reg[a, b]
+    return h, g
+
+
+@numba.njit(cache=True)
+def _predicted_positions(p_bar, sens, x):
+    """``p_bar + P x`` per robot and step, ``P = sens[:, :, :2]`` (R, N, 2)."""
+    r, n = p_bar.shape[:2]
+    out = np.empty((r, n, 2))
+    for i in range(r):
+        for k in range(n):
+            for a in range(2):
+                s = p_bar[i, k, a]
+                for j in range(x.shape[1]):
+                    s += sens[i, k, a, j] * x[i, j]
+                out[i, k, a] = s
+    return out
 
 
 # --- the half-plane rows, compiled ------------------------------------------------------

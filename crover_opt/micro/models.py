@@ -23,7 +23,7 @@ import numpy as np
 
 __all__ = ["RobotModel", "Capabilities", "MODEL_NAMES", "differential_drive", "ackermann",
            "quadrotor", "model_for_robot",
-           "unicycle_rollout"]
+           "unicycle_rollout", "unicycle_step"]
 
 
 # A planar velocity that is a state (the quadrotor's) is kept inside the regular polygon
@@ -233,6 +233,18 @@ class RobotModel:
             u[0] = self.params["mass"] * self.params["gravity"]
         return u
 
+    def step_many(self, states, inputs, mapped=None) -> np.ndarray:
+        """:attr:`step` applied to each robot, ``(R, n_x)`` from ``states (R, n_x)`` and
+        ``inputs (R, n_u)``: the compiled closed form where the model has one
+        (:func:`unicycle_step`), else ``mapped`` (``step.map(R)``, built by the caller
+        once per size) or a map built here."""
+        if self.capabilities.closed_form_rollout:
+            return unicycle_step(states, inputs, self.dt, int(self.params.get("substeps", 4)))
+        states, inputs = np.asarray(states, float), np.asarray(inputs, float)
+        with CASADI_LOCK:     # the call makes CasADi matrices (not thread-safe)
+            step = mapped if mapped is not None else self.step.map(len(states))
+            return np.asarray(step(states.T, inputs.T)).T
+
     def simulate(self, x0, inputs) -> np.ndarray:
         """States after each input of ``inputs`` (``(T, n_u)``), ``(T + 1, n_x)``."""
         xs = [np.asarray(x0, dtype=float)]
@@ -314,9 +326,10 @@ def unicycle_rollout(states, inputs, dt: float, substeps: int, block_of_step, n_
     return _unicycle_rollout(x0, u, float(dt), int(substeps), blocks, int(n_blocks))
 
 
-@numba.njit(cache=True, parallel=True)
-def _unicycle_rollout(x0, u, dt, substeps, blocks, n_blocks):
-    r, n = u.shape[0], u.shape[1]
+@numba.njit(cache=True, inline="always")
+def _simpson_weights(dt, substeps):
+    """RK4's weights over ``2 S + 1`` half-substep nodes (``h / 6 * 1, 4, 2, ..., 4, 1``)
+    and the nodes' times ``h q / 2``."""
     h = dt / substeps
     n_q = 2 * substeps + 1
     weight = np.empty(n_q)
@@ -325,6 +338,31 @@ def _unicycle_rollout(x0, u, dt, substeps, blocks, n_blocks):
         weight[q] = (1.0 if q == 0 or q == n_q - 1 else (4.0 if q % 2 == 1 else 2.0))
         weight[q] *= h / 6
         t_q[q] = h * q / 2
+    return h, weight, t_q
+
+
+@numba.njit(cache=True, inline="always")
+def _simpson_sums(theta, omega, h, weight, t_q):
+    """``sum_q w_q cos(theta + omega t_q)``, the same with ``sin``, and both weighted by
+    ``t_q`` too (the sensitivities' terms): cos, sin of ``theta + omega t_q`` by rotations
+    of ``omega h / 2`` (two sincos a step)."""
+    cos_sum = sin_sum = cos_t = sin_t = 0.0
+    cq, sq = np.cos(theta), np.sin(theta)
+    c_step, s_step = np.cos(omega * h / 2), np.sin(omega * h / 2)
+    for q in range(weight.shape[0]):
+        if q > 0:
+            cq, sq = cq * c_step - sq * s_step, sq * c_step + cq * s_step
+        cos_sum += weight[q] * cq
+        sin_sum += weight[q] * sq
+        cos_t += weight[q] * t_q[q] * cq
+        sin_t += weight[q] * t_q[q] * sq
+    return cos_sum, sin_sum, cos_t, sin_t
+
+
+@numba.njit(cache=True, parallel=True)
+def _unicycle_rollout(x0, u, dt, substeps, blocks, n_blocks):
+    r, n = u.shape[0], u.shape[1]
+    h, weight, t_q = _simpson_weights(dt, substeps)
     cols = 2 * n_blocks
     xs = np.empty((r, n + 1, 3))
     sens_all = np.empty((r, n, 3, cols))
@@ -333,17 +371,7 @@ def _unicycle_rollout(x0, u, dt, substeps, blocks, n_blocks):
         xs[i, 0] = x0[i]
         for k in range(n):
             theta, v, omega = xs[i, k, 2], u[i, k, 0], u[i, k, 1]
-            cos_sum = sin_sum = cos_t = sin_t = 0.0
-            # cos, sin of theta + omega t_q by rotations of omega h / 2 (two sincos a step)
-            cq, sq = np.cos(theta), np.sin(theta)
-            c_step, s_step = np.cos(omega * h / 2), np.sin(omega * h / 2)
-            for q in range(n_q):
-                if q > 0:
-                    cq, sq = cq * c_step - sq * s_step, sq * c_step + cq * s_step
-                cos_sum += weight[q] * cq
-                sin_sum += weight[q] * sq
-                cos_t += weight[q] * t_q[q] * cq
-                sin_t += weight[q] * t_q[q] * sq
+            cos_sum, sin_sum, cos_t, sin_t = _simpson_sums(theta, omega, h, weight, t_q)
             dx, dy = v * cos_sum, v * sin_sum
             xs[i, k + 1, 0] = xs[i, k, 0] + dx
             xs[i, k + 1, 1] = xs[i, k, 1] + dy
@@ -359,6 +387,33 @@ def _unicycle_rollout(x0, u, dt, substeps, blocks, n_blocks):
             sens[2, col + 1] += dt
             sens_all[i, k] = sens
     return xs, sens_all
+
+
+def unicycle_step(states, inputs, dt: float, substeps: int) -> np.ndarray:
+    """One differential-drive RK4 step of every robot, ``(R, 3)``, in the closed form of
+    :func:`unicycle_rollout` (the map of :attr:`RobotModel.step` of
+    :func:`differential_drive`, to rounding), compiled: the simulator's motion and the
+    first-move filter's moves without a CasADi call (which costs about 2 ms for a
+    thousand robots, mostly converting the arrays)."""
+    x = np.ascontiguousarray(states, dtype=float)
+    u = np.ascontiguousarray(inputs, dtype=float)
+    if x.ndim != 2 or x.shape[1] != 3 or u.shape != (len(x), 2):
+        raise ValueError(f"states (R, 3) and inputs (R, 2) expected, got {x.shape} "
+                         f"and {u.shape}")
+    return _unicycle_step(x, u, float(dt), int(substeps))
+
+
+@numba.njit(cache=True)
+def _unicycle_step(x, u, dt, substeps):
+    h, weight, t_q = _simpson_weights(dt, substeps)
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        theta, v, omega = x[i, 2], u[i, 0], u[i, 1]
+        cos_sum, sin_sum, _, _ = _simpson_sums(theta, omega, h, weight, t_q)
+        out[i, 0] = x[i, 0] + v * cos_sum
+        out[i, 1] = x[i, 1] + v * sin_sum
+        out[i, 2] = theta + omega * dt
+    return out
 
 
 def ackermann(*, radius: float, v_max: float, wheelbase: float, steering_max: float,

@@ -34,7 +34,9 @@ def _mapped_step(model, r: int):
 
 def _moved(model, states, inputs) -> np.ndarray:
     """The exact next states ``(R, n_x)`` of ``states`` under ``inputs``, both ``(R, .)``."""
-    return _mapped_step(model, len(states))(states.T, inputs.T).full().T
+    if model.capabilities.closed_form_rollout:
+        return model.step_many(states, inputs)
+    return model.step_many(states, inputs, _mapped_step(model, len(states)))
 
 
 def _padded(owner, rows_a, rows_c, r: int):

@@ -101,9 +101,10 @@ def _compile(closed_form_model) -> None:
     attractive_gradient(np.array([[0.0, 0.0], [0.1, 0.0], [0.0, 0.1]]),
                         GaussianMixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None]), 0.5)
     if closed_form_model is not None:
+        model = closed_form_model
+        model.step_many(np.zeros((2, 3)), np.zeros((2, 2)))
         from .models import unicycle_rollout
 
-        model = closed_form_model
         unicycle_rollout(np.zeros((2, 3)), np.zeros((2, 4, 2)), float(model.dt),
                          int(model.params.get("substeps", 4)), np.array([0, 0, 1, 1]), 2)
 
@@ -111,11 +112,21 @@ def _compile(closed_form_model) -> None:
 def _compile_rows() -> None:
     """The fast DMPC's half-plane row kernels, with the array layouts its solve passes
     (slices of the rollout's sensitivities, of the predicted states, of the row matrix)."""
-    from .fast_dmpc import _plane_bounds, _plane_rows, _stacked
+    from .fast_dmpc import (
+        _PLANAR,
+        _plane_bounds,
+        _plane_rows,
+        _predicted_positions,
+        _stacked,
+        _tracking_terms,
+    )
 
     r, n, nb, m = 2, 3, 4, 2
-    psens = np.zeros((r, n, 3, nb))[:, :, :2]
+    sens = np.zeros((r, n, 3, nb))
+    psens = sens[:, :, :2]
     p_bar = np.zeros((r, n + 1, 3))[:, 1:, :2]
+    _tracking_terms(sens, _PLANAR, np.zeros((r, n, 2)), 1.0, np.eye(nb))
+    _predicted_positions(p_bar, sens, np.zeros((r, nb)))
     c, b = np.ones((r, m, 2)), np.zeros((r, m))
     for rows in (m, 1):     # one row per robot and several sum differently (fast_dmpc)
         cc, bb = c[:, :rows].copy(), b[:, :rows].copy()

@@ -208,9 +208,11 @@ class SimulatedSwarm:
         heading0 = _initial_headings(start, target)
         self.states = np.array([model.initial_state(p, h)
                                 for p, h in zip(start, heading0, strict=True)])
-        with CASADI_LOCK:
-            self._step_all = (model.step.map(n, "thread", MOTION_THREADS)
-                              if n >= THREADED_MOTION_ROBOTS else model.step.map(n))
+        self._step_all = None     # the model's compiled closed form (RobotModel.step_many)
+        if not model.capabilities.closed_form_rollout:
+            with CASADI_LOCK:
+                self._step_all = (model.step.map(n, "thread", MOTION_THREADS)
+                                  if n >= THREADED_MOTION_ROBOTS else model.step.map(n))
         self.velocity = np.zeros((n, 2))
         self.positions = [self.states[:, :2].copy()]
         self.headings = [model.heading(self.states)]
@@ -239,8 +241,7 @@ class SimulatedSwarm:
 
     def advance(self, u: np.ndarray) -> None:
         """One controller step of the exact model for every robot."""
-        with CASADI_LOCK:     # the call makes CasADi matrices (not thread-safe)
-            new_states = np.asarray(self._step_all(self.states.T, u.T)).T
+        new_states = self.model.step_many(self.states, u, self._step_all)
         new_states[self.stuck] = self.states[self.stuck]
         self.velocity = (new_states[:, :2] - self.states[:, :2]) / self.model.dt
         self.states = new_states

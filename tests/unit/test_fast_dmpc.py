@@ -185,3 +185,29 @@ def test_compiled_plane_rows_equal_numpys_products(m):
     bound_scale = (np.abs(b)[:, None, :] + np.abs(p_bar) @ np.abs(c).transpose(0, 2, 1)
                    ).reshape(r, n * m)
     assert np.all(np.abs(_plane_bounds(b, c, p_bar) - bounds) <= 4 * eps * bound_scale)
+
+
+def test_tracking_terms_and_predicted_positions_against_numpy():
+    """The compiled H = w P^T P + reg, g = w P^T resid and p_bar + P x against numpy's
+    products of the same arrays, with the planar outputs and with an altitude row."""
+    from crover_opt.micro.fast_dmpc import _predicted_positions, _tracking_terms
+
+    rng = np.random.default_rng(11)
+    r, n, nx, nb = 5, 7, 12, 10
+    sens = rng.normal(size=(r, n, nx, nb))
+    reg = rng.normal(size=(nb, nb))
+    reg = reg @ reg.T
+    for tracked in ([0, 1], [0, 1, 2]):
+        idx = np.array(tracked, dtype=np.int64)
+        resid = rng.normal(size=(r, n, len(idx)))
+        h, g = _tracking_terms(sens, idx, resid, 3.0, reg)
+        p = sens[:, :, idx].reshape(r, n * len(idx), nb)
+        np.testing.assert_allclose(h, 3.0 * p.transpose(0, 2, 1) @ p + reg, rtol=1e-12,
+                                   atol=1e-12)
+        np.testing.assert_allclose(g, 3.0 * np.einsum("rki,rk->ri", p, resid.reshape(r, -1)),
+                                   rtol=1e-12, atol=1e-12)
+    x = rng.normal(size=(r, nb))
+    p_bar = rng.normal(size=(r, n + 1, 3))[:, 1:, :2]
+    np.testing.assert_allclose(_predicted_positions(p_bar, sens, x),
+                               p_bar + np.einsum("rkaj,rj->rka", sens[:, :, :2], x),
+                               rtol=1e-12, atol=1e-12)

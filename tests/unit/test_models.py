@@ -112,3 +112,24 @@ def test_unicycle_rollout_matches_the_casadi_step_and_jacobians():
             np.testing.assert_allclose(sens[i, k], s, atol=1e-12)
     with pytest.raises(ValueError, match="expected"):
         unicycle_rollout(x0[:, :2], u, m.dt, 4, blocks, 4)
+
+
+def test_step_many_matches_the_casadi_step_for_every_model():
+    """RobotModel.step_many (the compiled closed form for differential drive, the mapped
+    CasADi step otherwise) against the model's own CasADi RK4 step, robot by robot."""
+    from crover_opt.micro.models import unicycle_step
+
+    rng = np.random.default_rng(5)
+    for name in ("differential_drive", "ackermann", "quadrotor"):
+        m = model_for_robot(load_robot(name), dt=0.1)
+        r = 9
+        x0 = np.stack([m.initial_state(rng.uniform(-5, 5, 2), rng.uniform(-np.pi, np.pi))
+                       for _ in range(r)])
+        x0 += rng.normal(0.0, 0.05, x0.shape)
+        u = rng.uniform(m.input_lower, m.input_upper, (r, m.n_u))
+        moved = m.step_many(x0, u)
+        for i in range(r):
+            expected = np.asarray(m.step(x0[i], u[i])).ravel()
+            np.testing.assert_allclose(moved[i], expected, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="expected"):
+        unicycle_step(np.zeros((2, 2)), np.zeros((2, 2)), 0.1, 4)

@@ -19,6 +19,8 @@ def test_warm_up_compiles_what_a_control_step_calls(monkeypatch):
     model = differential_drive(radius=0.12, v_max=1.5, omega_max=3.0)
     assert warmup.warm_up(model) >= 0.0
     kernels = (active_set._solve_batch, active_set._admm_batch, model_module._unicycle_rollout,
+               model_module._unicycle_step, fast_dmpc._tracking_terms,
+               fast_dmpc._predicted_positions,
                fast_dmpc._plane_rows_into, fast_dmpc._plane_bounds_into,
                apf._pair_offsets, apf._add_pair_gradient)
     before = [len(k.signatures) for k in kernels]
@@ -28,6 +30,7 @@ def test_warm_up_compiles_what_a_control_step_calls(monkeypatch):
     states = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.5]])
     refs = np.tile(np.array([[0.5, 0.5]]), (2, 16, 1))
     FastDMPC(model, 2).solve(states, refs)
+    model.step_many(states, np.ones((2, 2)))      # the simulator's motion and the filter's
     # ... with ORCA rows and obstacle rows, one per robot and several
     for owner in (np.array([0, 1]), np.array([0, 0, 1, 1])):
         k = len(owner)
