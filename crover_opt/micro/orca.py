@@ -8,13 +8,15 @@ velocity closest to a preferred one by the paper's incremental 2-D linear progra
 the half-planes leave nothing, the velocity that violates them least).
 
 The construction follows the reference implementation RVO2 (``Agent::computeNewVelocity``)
-line for line, vectorised over all (robot, neighbour) pairs.
+line for line, compiled over all (robot, neighbour) pairs.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -89,58 +91,66 @@ def orca_half_planes(positions, velocities, radii, *, tau: float, dt: float,
     dt : time step, seconds (used when two robots already overlap)
     pairs : ``(i, j)`` index arrays, see :func:`neighbour_pairs`
     """
-    p = np.asarray(positions, dtype=float)
-    v = np.asarray(velocities, dtype=float)
-    r = np.broadcast_to(np.asarray(radii, dtype=float), (len(p),))
-    i, j = pairs
-    rel_pos = p[j] - p[i]
-    rel_vel = v[i] - v[j]
-    dist_sq = np.einsum("ij,ij->i", rel_pos, rel_pos)
-    comb = r[i] + r[j]
-    comb_sq = comb**2
-    inv_tau = 1.0 / tau
-
-    direction = np.zeros_like(rel_pos)
-    u = np.zeros_like(rel_pos)
-
-    apart = dist_sq > comb_sq
-    # --- no collision yet: the truncated velocity obstacle of horizon tau.
-    w = rel_vel - inv_tau * rel_pos
-    w_len_sq = np.einsum("ij,ij->i", w, w)
-    dot1 = np.einsum("ij,ij->i", w, rel_pos)
-    cutoff = apart & (dot1 < 0) & (dot1**2 > comb_sq * w_len_sq)
-    w_len = np.sqrt(np.maximum(w_len_sq, _EPS**2))
-    unit_w = w / w_len[:, None]
-    direction[cutoff] = np.c_[unit_w[cutoff, 1], -unit_w[cutoff, 0]]
-    u[cutoff] = ((comb[cutoff] * inv_tau - w_len[cutoff])[:, None]) * unit_w[cutoff]
-
-    legs = apart & ~cutoff
-    leg = np.sqrt(np.maximum(dist_sq - comb_sq, 0.0))
-    left = legs & (rel_pos[:, 0] * w[:, 1] - rel_pos[:, 1] * w[:, 0] > 0)
-    right = legs & ~left
-    rx, ry = rel_pos[:, 0], rel_pos[:, 1]
-    ds = np.where(dist_sq > 0, dist_sq, 1.0)
-    direction[left] = (np.c_[rx * leg - ry * comb, rx * comb + ry * leg] / ds[:, None])[left]
-    direction[right] = (-np.c_[rx * leg + ry * comb, -rx * comb + ry * leg] / ds[:, None])[right]
-    dot2 = np.einsum("ij,ij->i", rel_vel, direction)
-    u[legs] = (dot2[:, None] * direction - rel_vel)[legs]
-
-    # --- already overlapping: the velocity obstacle of one time step.
-    hit = ~apart
-    if np.any(hit):
-        inv_dt = 1.0 / dt
-        w_hit = rel_vel[hit] - inv_dt * rel_pos[hit]
-        w_hit_len = np.maximum(np.linalg.norm(w_hit, axis=1), _EPS)
-        unit = w_hit / w_hit_len[:, None]
-        direction[hit] = np.c_[unit[:, 1], -unit[:, 0]]
-        u[hit] = ((comb[hit] * inv_dt - w_hit_len)[:, None]) * unit
-
-    point = v[i] + 0.5 * u  # the reciprocal share: each robot takes half
-    # det(d, point - x) <= 0  <=>  (d_y, -d_x) . x <= (d_y, -d_x) . point
-    normal = np.c_[direction[:, 1], -direction[:, 0]]
-    offset = np.einsum("ij,ij->i", normal, point)
+    p = np.ascontiguousarray(positions, dtype=float)
+    v = np.ascontiguousarray(velocities, dtype=float)
+    r = np.ascontiguousarray(np.broadcast_to(np.asarray(radii, dtype=float), (len(p),)))
+    i, j = (np.ascontiguousarray(k, dtype=np.int64) for k in pairs)
+    normal, offset, point, direction = _orca_lines(p, v, r, i, j, 1.0 / tau, 1.0 / dt)
     return HalfPlanes(owner=i.copy(), normal=normal, offset=offset, point=point,
                       direction=direction)
+
+
+@numba.njit(cache=True)
+def _orca_lines(p, v, r, first, second, inv_tau, inv_dt):
+    """RVO2's ORCA line of every pair ``(first[k], second[k])`` (``Agent::
+    computeNewVelocity``), as ``normal . v <= offset`` and as RVO2's (point, direction)."""
+    m = len(first)
+    normal = np.empty((m, 2))
+    offset = np.empty(m)
+    point = np.empty((m, 2))
+    direction = np.empty((m, 2))
+    for k in range(m):
+        i, j = first[k], second[k]
+        rx, ry = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1]
+        vx, vy = v[i, 0] - v[j, 0], v[i, 1] - v[j, 1]
+        dist_sq = rx * rx + ry * ry
+        comb = r[i] + r[j]
+        comb_sq = comb * comb
+        if dist_sq > comb_sq:
+            # no collision yet: the truncated velocity obstacle of horizon tau
+            wx, wy = vx - inv_tau * rx, vy - inv_tau * ry
+            w_len_sq = wx * wx + wy * wy
+            dot1 = wx * rx + wy * ry
+            if dot1 < 0.0 and dot1 * dot1 > comb_sq * w_len_sq:    # the cut-off circle
+                w_len = math.sqrt(max(w_len_sq, _EPS * _EPS))
+                ux, uy = wx / w_len, wy / w_len
+                dx, dy = uy, -ux
+                scale = comb * inv_tau - w_len
+                ux, uy = scale * ux, scale * uy
+            else:                                                  # a leg of the cone
+                leg = math.sqrt(max(dist_sq - comb_sq, 0.0))
+                ds = dist_sq if dist_sq > 0.0 else 1.0
+                if rx * wy - ry * wx > 0.0:
+                    dx, dy = (rx * leg - ry * comb) / ds, (rx * comb + ry * leg) / ds
+                else:
+                    dx, dy = -(rx * leg + ry * comb) / ds, -(-rx * comb + ry * leg) / ds
+                dot2 = vx * dx + vy * dy
+                ux, uy = dot2 * dx - vx, dot2 * dy - vy
+        else:
+            # already overlapping: the velocity obstacle of one time step
+            wx, wy = vx - inv_dt * rx, vy - inv_dt * ry
+            w_len = max(math.sqrt(wx * wx + wy * wy), _EPS)
+            ux, uy = wx / w_len, wy / w_len
+            dx, dy = uy, -ux
+            scale = comb * inv_dt - w_len
+            ux, uy = scale * ux, scale * uy
+        px, py = v[i, 0] + 0.5 * ux, v[i, 1] + 0.5 * uy   # the reciprocal share: half each
+        # det(d, point - x) <= 0  <=>  (d_y, -d_x) . x <= (d_y, -d_x) . point
+        normal[k, 0], normal[k, 1] = dy, -dx
+        offset[k] = dy * px - dx * py
+        point[k, 0], point[k, 1] = px, py
+        direction[k, 0], direction[k, 1] = dx, dy
+    return normal, offset, point, direction
 
 
 # ---------------------------------------------------------------- 2-D linear programs

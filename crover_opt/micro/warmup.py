@@ -94,6 +94,13 @@ def _compile(closed_form_model) -> None:
     from .fast_dmpc import FastDMPC
 
     FastDMPC._padded((np.array([1, 0, 1]), np.ones((3, 2)), np.array([0.5, 0.2, 0.1])), 2, 2)
+    from .orca import orca_half_planes
+
+    orca_half_planes(np.array([[0.0, 0.0], [1.0, 0.0]]), np.zeros((2, 2)), 0.2, tau=2.0,
+                     dt=0.1, pairs=(np.array([0, 1]), np.array([1, 0])))
+    from ..geometry import Polygon, signed_distances
+
+    signed_distances(np.zeros((2, 2)), [Polygon.from_vertices([[1, 1], [2, 1], [2, 2]])])
     _compile_rows()
     from ..gmm import GaussianMixture
 

@@ -154,3 +154,80 @@ def test_neighbour_pairs_and_pairs_within_against_brute_force():
         assert set(zip(*(a.tolist() for a in near), strict=True)) == brute(radius)
         alone = neighbour_pairs(p, radius)
         assert set(zip(*(a.tolist() for a in alone), strict=True)) == brute(radius)
+
+
+def _orca_lines_vectorised(positions, velocities, radii, *, tau, dt, pairs):
+    """The ORCA lines by numpy's vectorised form of RVO2's construction (this module's
+    implementation before it was compiled): the reference of the compiled kernel."""
+    _EPS = 1e-9
+    p = np.asarray(positions, dtype=float)
+    v = np.asarray(velocities, dtype=float)
+    r = np.broadcast_to(np.asarray(radii, dtype=float), (len(p),))
+    i, j = pairs
+    rel_pos = p[j] - p[i]
+    rel_vel = v[i] - v[j]
+    dist_sq = np.einsum("ij,ij->i", rel_pos, rel_pos)
+    comb = r[i] + r[j]
+    comb_sq = comb**2
+    inv_tau = 1.0 / tau
+
+    direction = np.zeros_like(rel_pos)
+    u = np.zeros_like(rel_pos)
+
+    apart = dist_sq > comb_sq
+    # --- no collision yet: the truncated velocity obstacle of horizon tau.
+    w = rel_vel - inv_tau * rel_pos
+    w_len_sq = np.einsum("ij,ij->i", w, w)
+    dot1 = np.einsum("ij,ij->i", w, rel_pos)
+    cutoff = apart & (dot1 < 0) & (dot1**2 > comb_sq * w_len_sq)
+    w_len = np.sqrt(np.maximum(w_len_sq, _EPS**2))
+    unit_w = w / w_len[:, None]
+    direction[cutoff] = np.c_[unit_w[cutoff, 1], -unit_w[cutoff, 0]]
+    u[cutoff] = ((comb[cutoff] * inv_tau - w_len[cutoff])[:, None]) * unit_w[cutoff]
+
+    legs = apart & ~cutoff
+    leg = np.sqrt(np.maximum(dist_sq - comb_sq, 0.0))
+    left = legs & (rel_pos[:, 0] * w[:, 1] - rel_pos[:, 1] * w[:, 0] > 0)
+    right = legs & ~left
+    rx, ry = rel_pos[:, 0], rel_pos[:, 1]
+    ds = np.where(dist_sq > 0, dist_sq, 1.0)
+    direction[left] = (np.c_[rx * leg - ry * comb, rx * comb + ry * leg] / ds[:, None])[left]
+    direction[right] = (-np.c_[rx * leg + ry * comb, -rx * comb + ry * leg] / ds[:, None])[right]
+    dot2 = np.einsum("ij,ij->i", rel_vel, direction)
+    u[legs] = (dot2[:, None] * direction - rel_vel)[legs]
+
+    # --- already overlapping: the velocity obstacle of one time step.
+    hit = ~apart
+    if np.any(hit):
+        inv_dt = 1.0 / dt
+        w_hit = rel_vel[hit] - inv_dt * rel_pos[hit]
+        w_hit_len = np.maximum(np.linalg.norm(w_hit, axis=1), _EPS)
+        unit = w_hit / w_hit_len[:, None]
+        direction[hit] = np.c_[unit[:, 1], -unit[:, 0]]
+        u[hit] = ((comb[hit] * inv_dt - w_hit_len)[:, None]) * unit
+
+    point = v[i] + 0.5 * u  # the reciprocal share: each robot takes half
+    # det(d, point - x) <= 0  <=>  (d_y, -d_x) . x <= (d_y, -d_x) . point
+    normal = np.c_[direction[:, 1], -direction[:, 0]]
+    offset = np.einsum("ij,ij->i", normal, point)
+    return normal, offset, point, direction
+
+
+def test_compiled_lines_match_the_vectorised_construction():
+    """Every branch (cut-off circle, both legs, overlapping pairs) on random pairs, with
+    unequal radii, against the vectorised reference."""
+    rng = np.random.default_rng(7)
+    n = 60
+    p = rng.uniform(-2, 2, (n, 2))
+    v = rng.uniform(-1.5, 1.5, (n, 2))
+    radii = rng.uniform(0.1, 0.4, n)
+    pairs = neighbour_pairs(p, 3.0)
+    planes = orca_half_planes(p, v, radii, tau=2.0, dt=0.1, pairs=pairs)
+    normal, offset, point, direction = _orca_lines_vectorised(p, v, radii, tau=2.0, dt=0.1,
+                                                              pairs=pairs)
+    dist = np.linalg.norm(p[pairs[1]] - p[pairs[0]], axis=1)
+    assert np.any(dist < radii[pairs[0]] + radii[pairs[1]])      # overlapping pairs
+    np.testing.assert_array_equal(planes.owner, pairs[0])
+    for got, want in ((planes.normal, normal), (planes.offset, offset),
+                      (planes.point, point), (planes.direction, direction)):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)

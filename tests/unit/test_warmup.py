@@ -7,8 +7,9 @@ import time
 
 import numpy as np
 
+from crover_opt import geometry
 from crover_opt.gmm import GaussianMixture
-from crover_opt.micro import active_set, apf, fast_dmpc, warmup
+from crover_opt.micro import active_set, apf, fast_dmpc, orca, warmup
 from crover_opt.micro import models as model_module
 from crover_opt.micro.fast_dmpc import FastDMPC
 from crover_opt.micro.models import differential_drive
@@ -20,7 +21,7 @@ def test_warm_up_compiles_what_a_control_step_calls(monkeypatch):
     assert warmup.warm_up(model) >= 0.0
     kernels = (active_set._solve_batch, active_set._admm_batch, model_module._unicycle_rollout,
                model_module._unicycle_step, fast_dmpc._tracking_terms,
-               fast_dmpc._predicted_positions,
+               fast_dmpc._predicted_positions, orca._orca_lines, geometry._signed_distances,
                fast_dmpc._plane_rows_into, fast_dmpc._plane_bounds_into,
                apf._pair_offsets, apf._add_pair_gradient)
     before = [len(k.signatures) for k in kernels]
@@ -36,6 +37,10 @@ def test_warm_up_compiles_what_a_control_step_calls(monkeypatch):
         k = len(owner)
         rows = (owner, np.tile([[1.0, 0.0]], (k, 1)), np.full(k, 2.0))
         FastDMPC(model, 2).solve(states, refs, orca=rows, obstacles=rows)
+    orca.orca_half_planes(states[:, :2], np.ones((2, 2)), 0.2, tau=2.0, dt=0.1,
+                          pairs=(np.array([0, 1]), np.array([1, 0])))
+    geometry.signed_distances(states[:, :2], [geometry.Polygon.from_vertices(
+        [[3, 3], [4, 3], [4, 4], [3, 4]])])
     apf.attractive_gradient(np.random.default_rng(0).uniform(0, 1, (20, 2)),
                             GaussianMixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None]), 0.3)
     # the fall-back as fast_dmpc calls it (bounds as full arrays)
