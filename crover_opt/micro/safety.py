@@ -18,8 +18,10 @@ therefore rests on rows that standing still always keeps (see :func:`filter_firs
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
+import numba
 import numpy as np
 
 __all__ = ["filter_first_move"]
@@ -40,19 +42,28 @@ def _moved(model, states, inputs) -> np.ndarray:
 
 
 def _padded(owner, rows_a, rows_c, r: int):
-    """(R, m) arrays of per-robot rows ``a v <= c`` (unused entries: ``0 v <= 1``)."""
-    owner = np.asarray(owner)
+    """(R, m) arrays of per-robot rows ``a v <= c`` (unused entries: ``0 v <= 1``), each
+    robot's rows in the order given."""
+    owner = np.ascontiguousarray(owner, dtype=np.int64)
     if len(owner) == 0:
         return np.zeros((r, 0)), np.ones((r, 0))
-    order = np.argsort(owner, kind="stable")
-    owner = owner[order]
-    start = np.searchsorted(owner, np.arange(r))
-    rank = np.arange(len(owner)) - start[owner]
-    m = int(rank.max()) + 1
-    a = np.zeros((r, m))
-    c = np.ones((r, m))
-    a[owner, rank] = rows_a[order]
-    c[owner, rank] = rows_c[order]
+    return _padded_rows(owner, np.ascontiguousarray(rows_a, dtype=float),
+                        np.ascontiguousarray(rows_c, dtype=float), int(r))
+
+
+@numba.njit(cache=True)
+def _padded_rows(owner, rows_a, rows_c, r):
+    count = np.zeros(r, dtype=np.int64)
+    for k in range(len(owner)):
+        count[owner[k]] += 1
+    a = np.zeros((r, count.max()))
+    c = np.ones((r, count.max()))
+    count[:] = 0
+    for k in range(len(owner)):
+        i = owner[k]
+        a[i, count[i]] = rows_a[k]
+        c[i, count[i]] = rows_c[k]
+        count[i] += 1
     return a, c
 
 
@@ -268,35 +279,60 @@ def _largest_extended_speed(reach, length, v_max: float, speed_step: float, dt: 
     rounding) and ``v`` the inverse of that linear piece, stepped down where rounding left
     ``e(v)`` above the reach (steep pieces: a short ``length``)."""
     reach = np.asarray(reach, float)
-    reach = reach + 1e-12 * (1.0 + np.abs(np.where(np.isfinite(reach), reach, 0.0)))
-    s = float(speed_step)
     length = np.broadcast_to(np.asarray(length, float), reach.shape)
-    q = dt * s / (2.0 * length)
-    finite = np.isfinite(reach) & (reach >= 0)
-    r = np.where(finite, reach, 0.0)
-    b = s - q
-    root = np.sqrt(b * b + 4.0 * q * r)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        k = np.where(b > 0, 2.0 * r / (b + root), (root - b) / (2.0 * q))
-    k = np.maximum(np.floor(np.nan_to_num(k)), 0.0)
+    v = _largest_extended_speeds(np.ascontiguousarray(reach).ravel(),
+                                 np.ascontiguousarray(length).ravel(), float(v_max),
+                                 float(speed_step), float(dt))
+    return v.reshape(reach.shape)
 
-    def at_break(k):
-        return k * s + q * k * (k - 1.0)
 
-    for _ in range(2):   # the root's rounding: at most one off either way
-        k = np.where(at_break(k + 1.0) <= r, k + 1.0, k)
-        k = np.where((k > 0) & (at_break(k) > r), k - 1.0, k)
-    slope = 1.0 + 2.0 * q * k / s
-    v = np.clip((r + q * k * (k + 1.0)) / slope, k * s, (k + 1.0) * s)
-    v = np.minimum(v, v_max)
-    for _ in range(3):   # one ulp of v is slope ulps of e
-        excess = v + stopping_distance(v, s, dt) / length - r
-        over = finite & (excess > 0)
-        if not over.any():
-            break
-        v = np.where(over, np.maximum(np.nextafter(v - excess / slope, -np.inf), 0.0), v)
-    out = np.where(finite, v, 0.0)
-    return np.where(np.isinf(reach) & (reach > 0), float(v_max), out)
+@numba.njit(cache=True)
+def _stopping_distance(v, s, dt):
+    """:func:`stopping_distance` of one speed."""
+    v = abs(v)
+    n = math.floor(v / s)
+    return dt * (n * v - s * n * (n + 1) / 2)
+
+
+@numba.njit(cache=True)
+def _largest_extended_speeds(reaches, lengths, v_max, s, dt):
+    """:func:`_largest_extended_speed`, compiled, element by element."""
+    out = np.empty_like(reaches)
+    for e in range(len(reaches)):
+        reach = reaches[e]
+        reach = reach + 1e-12 * (1.0 + abs(reach if np.isfinite(reach) else 0.0))
+        length = lengths[e]
+        if np.isinf(reach) and reach > 0:
+            out[e] = v_max
+            continue
+        if not (np.isfinite(reach) and reach >= 0):
+            out[e] = 0.0
+            continue
+        r = reach
+        q = dt * s / (2.0 * length)
+        b = s - q
+        root = math.sqrt(b * b + 4.0 * q * r)
+        k = 2.0 * r / (b + root) if b > 0 else (root - b) / (2.0 * q)
+        if np.isnan(k):
+            k = 0.0
+        elif np.isinf(k):
+            k = 1.7976931348623157e308 if k > 0 else -1.7976931348623157e308
+        k = max(math.floor(k), 0.0)
+        for _ in range(2):   # the root's rounding: at most one off either way
+            if (k + 1.0) * s + q * (k + 1.0) * k <= r:
+                k = k + 1.0
+            if k > 0 and k * s + q * k * (k - 1.0) > r:
+                k = k - 1.0
+        slope = 1.0 + 2.0 * q * k / s
+        v = min(max((r + q * k * (k + 1.0)) / slope, k * s), (k + 1.0) * s)
+        v = min(v, v_max)
+        for _ in range(3):   # one ulp of v is slope ulps of e
+            excess = v + _stopping_distance(v, s, dt) / length - r
+            if not excess > 0:
+                break
+            v = max(np.nextafter(v - excess / slope, -np.inf), 0.0)
+        out[e] = v
+    return out
 
 
 def _room_window(lo_m, hi_m, lo_h, hi_h, ok_h, previous, step):

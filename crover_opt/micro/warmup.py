@@ -98,6 +98,10 @@ def _compile(closed_form_model) -> None:
 
     orca_half_planes(np.array([[0.0, 0.0], [1.0, 0.0]]), np.zeros((2, 2)), 0.2, tau=2.0,
                      dt=0.1, pairs=(np.array([0, 1]), np.array([1, 0])))
+    from .safety import _largest_extended_speed, _padded
+
+    _padded(np.array([1, 0, 1]), np.ones(3), np.ones(3), 2)
+    _largest_extended_speed(np.array([0.1, np.inf]), np.array([0.1, 0.1]), 1.0, 0.05, 0.1)
     from ..geometry import Polygon, signed_distances
 
     signed_distances(np.zeros((2, 2)), [Polygon.from_vertices([[1, 1], [2, 1], [2, 2]])])

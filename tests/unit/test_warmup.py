@@ -9,7 +9,7 @@ import numpy as np
 
 from crover_opt import geometry
 from crover_opt.gmm import GaussianMixture
-from crover_opt.micro import active_set, apf, fast_dmpc, orca, warmup
+from crover_opt.micro import active_set, apf, fast_dmpc, orca, safety, warmup
 from crover_opt.micro import models as model_module
 from crover_opt.micro.fast_dmpc import FastDMPC
 from crover_opt.micro.models import differential_drive
@@ -22,6 +22,7 @@ def test_warm_up_compiles_what_a_control_step_calls(monkeypatch):
     kernels = (active_set._solve_batch, active_set._admm_batch, model_module._unicycle_rollout,
                model_module._unicycle_step, fast_dmpc._tracking_terms,
                fast_dmpc._predicted_positions, orca._orca_lines, geometry._signed_distances,
+               safety._padded_rows, safety._largest_extended_speeds,
                fast_dmpc._plane_rows_into, fast_dmpc._plane_bounds_into,
                apf._pair_offsets, apf._add_pair_gradient)
     before = [len(k.signatures) for k in kernels]
@@ -39,6 +40,13 @@ def test_warm_up_compiles_what_a_control_step_calls(monkeypatch):
         FastDMPC(model, 2).solve(states, refs, orca=rows, obstacles=rows)
     orca.orca_half_planes(states[:, :2], np.ones((2, 2)), 0.2, tau=2.0, dt=0.1,
                           pairs=(np.array([0, 1]), np.array([1, 0])))
+    safety.filter_first_move(states, np.ones((2, 2)), model, radius=0.12,
+                             orca=(np.array([0]), np.array([[1.0, 0.0]]), np.array([0.5])),
+                             obstacles=(np.array([1]), np.array([[0.0, 1.0]]),
+                                        np.array([2.0])),
+                             pairs=(np.array([0, 1]), np.array([1, 0])),
+                             previous=np.zeros(2), speed_step=0.05,
+                             braking_pairs=(np.array([0, 1]), np.array([1, 0])))
     geometry.signed_distances(states[:, :2], [geometry.Polygon.from_vertices(
         [[3, 3], [4, 3], [4, 4], [3, 4]])])
     apf.attractive_gradient(np.random.default_rng(0).uniform(0, 1, (20, 2)),
