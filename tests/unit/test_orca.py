@@ -210,7 +210,9 @@ def _orca_lines_vectorised(positions, velocities, radii, *, tau, dt, pairs):
     # det(d, point - x) <= 0  <=>  (d_y, -d_x) . x <= (d_y, -d_x) . point
     normal = np.c_[direction[:, 1], -direction[:, 0]]
     offset = np.einsum("ij,ij->i", normal, point)
-    return normal, offset, point, direction
+    branches = {"cut-off": cutoff.sum(), "left leg": left.sum(), "right leg": right.sum(),
+                "overlapping": hit.sum()}
+    return (normal, offset, point, direction), branches
 
 
 def test_compiled_lines_match_the_vectorised_construction():
@@ -223,10 +225,9 @@ def test_compiled_lines_match_the_vectorised_construction():
     radii = rng.uniform(0.1, 0.4, n)
     pairs = neighbour_pairs(p, 3.0)
     planes = orca_half_planes(p, v, radii, tau=2.0, dt=0.1, pairs=pairs)
-    normal, offset, point, direction = _orca_lines_vectorised(p, v, radii, tau=2.0, dt=0.1,
-                                                              pairs=pairs)
-    dist = np.linalg.norm(p[pairs[1]] - p[pairs[0]], axis=1)
-    assert np.any(dist < radii[pairs[0]] + radii[pairs[1]])      # overlapping pairs
+    (normal, offset, point, direction), branches = _orca_lines_vectorised(
+        p, v, radii, tau=2.0, dt=0.1, pairs=pairs)
+    assert all(count > 0 for count in branches.values()), branches   # every branch met
     np.testing.assert_array_equal(planes.owner, pairs[0])
     for got, want in ((planes.normal, normal), (planes.offset, offset),
                       (planes.point, point), (planes.direction, direction)):
