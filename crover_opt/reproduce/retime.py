@@ -20,11 +20,16 @@ macro step adds the run's own ``t_p_estimation_s``.
 The records live in ``OUT/tp_retimed.json`` (not the older study in ``results/tp_retimed/``),
 one per run, keyed by the run it re-timed (its ``git_commit`` and ``t_s``) and the last
 commit that changed the run code at re-timing (:func:`~.provenance.last_code_commit`), so
-that every record of a claim re-plans with the same planner; a run whose key has not
-changed is not re-timed again.  ``crover reproduce`` re-times after its sweep, also with
-``--tables-only``, the runs without a record (about 2 minutes for the full profile's 30
-C-ROVER runs).  A run that cannot be re-planned is left out (its claim row counts it)
-and tried again next time; an unreadable ``tp_retimed.json`` is re-made.
+that every record of a claim re-plans with the same planner.  When no run's key has
+changed nothing is re-timed; when one has (a run made again, a new run, the run code
+changed), every run is re-timed again, in the same rounds: the claim compares sizes, and
+the machine's speed differs from one session to the next by more than the 1.3x the claim
+allows (session 27: the 1000-robot runs re-timed alone, the others kept from session 26,
+gave 0.052 s per macro step at N=1000 against 0.089 s a week earlier for the same run
+code).  ``crover reproduce`` re-times after its sweep, also with ``--tables-only``
+(about 2 minutes for the full profile's 30 C-ROVER runs).  A run that cannot be
+re-planned is left out (its claim row counts it) and tried again next time; an unreadable
+``tp_retimed.json`` is re-made.
 """
 
 from __future__ import annotations
@@ -136,10 +141,14 @@ def retime_records(records: list, rounds: int = ROUNDS, *, progress: bool = Fals
 
 def load_or_retime(out: Path, records: list, rounds: int = ROUNDS, *,
                    progress: bool = False, compute: bool = True) -> dict:
-    """run id -> re-timed record for ``records``, from ``OUT/tp_retimed.json`` where its
-    key (the run's git_commit and t_s, the run code's last commit) is the same, else
-    re-timed now (with ``compute``) and written back.  Records of runs no longer among
-    ``records`` are dropped; the file is rewritten only when it changes."""
+    """run id -> re-timed record for ``records``, from ``OUT/tp_retimed.json`` when every
+    record's key (the run's git_commit and t_s, the run code's last commit) is the same;
+    else (with ``compute``) all of them re-timed now, together, and written back, so that
+    the sizes a claim compares are timed in one sitting of the machine.  Records of runs
+    no longer among ``records`` are dropped; the file is rewritten only when it changes.
+    Without ``compute`` the current records are returned and nothing is timed.  A run that
+    cannot be re-planned (left out by :func:`retime_records`) has the next call re-time
+    them all again."""
     from ..sim.record import atomic_write_json
     from .provenance import last_code_commit
 
@@ -157,9 +166,9 @@ def load_or_retime(out: Path, records: list, rounds: int = ROUNDS, *,
         return isinstance(entry, dict) and entry.get("run") == _identity(record, code)
 
     kept = {r.run_id: cached[r.run_id] for r in records if current(r)}
-    todo = [r for r in records if r.folder is not None and not current(r)]
-    if todo and compute:
-        kept.update(retime_records(todo, rounds, progress=progress))
+    timeable = [r for r in records if r.folder is not None]
+    if compute and any(not current(r) for r in timeable):
+        kept = retime_records(timeable, rounds, progress=progress)
     if compute and (kept != cached or not readable):
         atomic_write_json(path, dict(sorted(kept.items())))
     return kept

@@ -1,5 +1,5 @@
-"""crover_opt.reproduce.retime: the cache of re-timed runs (a run is re-timed once, again
-only when it was made again) and the re-timed t_p per macro step."""
+"""crover_opt.reproduce.retime: the cache of re-timed runs (re-timed once; all of them
+again, together, when one was made again) and the re-timed t_p per macro step."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def calls(monkeypatch):
     return made, code
 
 
-def test_runs_are_re_timed_once_and_again_when_made_again(tmp_path, calls):
+def test_runs_are_re_timed_once_and_all_again_when_one_is_made_again(tmp_path, calls):
     calls, code = calls
     a, b = _record(tmp_path, "a", 1.0), _record(tmp_path, "b", 2.0)
     path = tmp_path / rt.RETIMED_FILE
@@ -47,11 +47,15 @@ def test_runs_are_re_timed_once_and_again_when_made_again(tmp_path, calls):
     assert path.stat().st_mtime_ns == written            # unchanged: not rewritten
     again = _record(tmp_path, "b", 2.0)
     again.metrics["t_s"] = 3.0                         # the same run id, made again
+    # One run made again: every run re-timed again, in one sitting (the sizes a claim
+    # compares are timed on the same day of the machine).
     rt.load_or_retime(tmp_path, [a, again])
-    assert calls[-1] == [again.run_id]
+    assert calls[-1] == sorted([a.run_id, again.run_id])
     again.metrics["git_commit"] = "b" * 40             # made again by other code
     rt.load_or_retime(tmp_path, [a, again])
-    assert calls[-1] == [again.run_id]
+    assert calls[-1] == sorted([a.run_id, again.run_id]) and len(calls) == 3
+    rt.load_or_retime(tmp_path, [a, again])            # nothing new: nothing timed
+    assert len(calls) == 3
     kept = rt.load_or_retime(tmp_path, [a])            # b left the grid: dropped
     assert set(kept) == {a.run_id}
     assert set(json.loads(path.read_text())) == {a.run_id}
