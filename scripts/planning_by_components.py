@@ -12,15 +12,16 @@ step grows with the mixture the swarm spreads over, not with the number of robot
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from crover_opt.sim.record import plan_steps
 
-def summary(plan_path: Path) -> dict:
-    steps = json.loads(plan_path.read_text())["macro_steps"]
+
+def summary(folder: Path) -> dict:
+    steps = plan_steps(folder)
     k = np.array([len(s["state"]["weights"]) for s in steps])
     iterations = np.array([max(int(s["optigmm"]["iterations"]), 1) for s in steps])
     optigmm = np.array([s["optigmm"]["time_s"] for s in steps])
@@ -42,11 +43,11 @@ def main(argv: list[str]) -> int:
     print("|---|---|---|---|---|---|---|---|")
     for arg in argv:
         label, _, folder = arg.partition("=")
-        plan = Path(folder or label) / "plan.json"
-        if not plan.is_file():
-            print(f"error: no plan.json in {plan.parent}", file=sys.stderr)
+        run = Path(folder or label)
+        if not (run / "plan.json").is_file():
+            print(f"error: no plan.json in {run}", file=sys.stderr)
             return 2
-        s = summary(plan)
+        s = summary(run)
         print(f"| {label} | {s['macro_steps']} | {s['components_mean']:.1f} "
               f"({s['components_max']}) | {s['iterations_mean']:.1f} | {s['optigmm_s']:.3f} | "
               f"{s['per_iteration_ms']:.1f} | {s['per_iteration_component_ms']:.2f} | "
