@@ -78,6 +78,18 @@ def cell_time(records: list[RunRecord]) -> float:
     return float(np.mean(ok)) if ok else math.inf
 
 
+def _checkouts(cells: dict[str, list[RunRecord]]) -> dict[str, list[str]]:
+    """The checkouts (``git_commit``, 7 digits) the runs of ``cells`` (method -> records)
+    were made from, each with its methods, in the order first met."""
+    out: dict[str, list[str]] = {}
+    for method, records in cells.items():
+        for r in records:
+            methods = out.setdefault(str(r.metrics.get("git_commit") or "unknown")[:7], [])
+            if method not in methods:
+                methods.append(method)
+    return out
+
+
 def _mean(records: list[RunRecord], key: str, *, successful: bool = False) -> float:
     use = [r for r in records if r.success] if successful else records
     return stat(r.value(key) for r in use).mean
@@ -132,7 +144,10 @@ class _Checker:
         return out
 
     def smallest_t(self) -> list[Claim]:
-        checks, notes, used = [], [], []
+        """t is wall time, so it also measures the machine on the day a run was made: a
+        comparison whose runs come from more than one checkout (``git_commit``, taken when
+        a sweep starts: one per sitting) says so, with each checkout's methods."""
+        checks, notes, used, mixed = [], [], [], 0
         for scenario in COMPARISON_SCENARIOS.values():
             for n in self.p.large_sizes:
                 cells = {m: self.comp(scenario, m, n) for m in TABLE_METHODS}
@@ -143,8 +158,16 @@ class _Checker:
                 mine = times.pop("crover")
                 ok = math.isfinite(mine) and all(mine < t for t in times.values())
                 checks.append(ok)
+                sittings = _checkouts(cells)
+                mixed += len(sittings) > 1
                 notes.append(f"{scenario} N={n}: t (min) C-ROVER {_f(mine / 60)} vs "
-                             + ", ".join(f"{m} {_f(t / 60)}" for m, t in times.items()))
+                             + ", ".join(f"{m} {_f(t / 60)}" for m, t in times.items())
+                             + (" (runs of checkouts " + ", ".join(
+                                 f"{c} ({', '.join(ms)})" for c, ms in sittings.items())
+                                + ")" if len(sittings) > 1 else ""))
+        if mixed:
+            notes.append(f"{mixed} of {len(checks)} comparisons hold runs made from different "
+                         "checkouts, possibly on days of different machine speed")
         return [Claim("VII-B.1", "C-ROVER has the smallest t at large N_r (sizes "
                       f"{', '.join(map(str, self.p.large_sizes))}; a failed cell's t is "
                       "infinite)", _tally(checks), "; ".join(notes) or "no runs",

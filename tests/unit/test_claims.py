@@ -138,6 +138,24 @@ def test_smallest_t_moves_when_a_baseline_is_faster():
     assert _find(_verdicts(res), "smallest t") == FAILS
 
 
+def test_smallest_t_names_the_checkouts_when_its_runs_come_from_several():
+    def evidence(res):
+        (claim,) = [c for c in check_claims(GRID, res) if "smallest t" in c.claim]
+        return claim.evidence
+
+    res = _baseline()
+    assert "checkouts" not in evidence(res)          # one checkout: nothing to say
+    n = PROFILE.large_sizes[-1]
+    for spec in GRID.comparison_cell("scenario2", "tube", n):
+        _edit(res, spec, git_commit="b" * 40)
+    text = evidence(res)
+    assert f"scenario2 N={n}: " in text
+    mine = text.split(f"scenario2 N={n}: ")[1].split(";")[0]
+    assert "runs of checkouts aaaaaaa (crover, fc, pc, cc-adoc), bbbbbbb (tube)" in mine
+    assert "1 of " in text and "different checkouts" in text
+    assert _find(_verdicts(res), "smallest t") == HOLDS      # the verdict is the times'
+
+
 def test_safety_needs_pc_to_touch_and_crover_not_to():
     res = _baseline()
     for sc in COMPARISON_SCENARIOS.values():
