@@ -19,7 +19,8 @@ from pathlib import Path
 
 from ..provenance import RUN_CODE, source_commit, source_dirty
 
-__all__ = ["staleness", "code_changed_since", "last_code_commit", "reproduction_meta"]
+__all__ = ["staleness", "code_changed_since", "last_code_commit", "reproduction_meta",
+           "cpu_description", "VECTOR_FEATURES"]
 
 _ROOT = Path(__file__).resolve().parents[2]      # the checkout holding crover_opt/
 
@@ -70,6 +71,40 @@ def staleness(metrics: dict, *, changed=code_changed_since) -> str | None:
     return None
 
 
+# The packages whose compiled code computes a run (requirements.lock pins them all).
+_STACK = ("drake", "casadi", "numpy", "scipy", "dask", "numba", "llvmlite", "scikit-learn",
+          "shapely", "threadpoolctl")
+
+# The CPU features that change compiled floating-point code: numba compiles its kernels for
+# the host CPU, OpenBLAS and numpy pick their kernels by these at run time.
+VECTOR_FEATURES = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512dq", "avx512vl")
+
+
+def cpu_description(cpuinfo: str | None = None) -> dict:
+    """The host CPU as Linux names it (``model name``) and which of
+    :data:`VECTOR_FEATURES` it has (``flags``), from ``/proc/cpuinfo`` (or the text given).
+
+    A run is the same to the bit when made again on one host (docs: results/NOTES.md,
+    session 28), not across hosts whose CPUs differ: the closed loop carries a rounding
+    difference on to other paths.  So the reproduction records the host it ran on.
+    """
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            return {"model": platform.processor() or None, "vector_features": None}
+    model, flags = None, set()
+    for line in cpuinfo.splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip()
+        if key == "model name" and model is None:
+            model = value.strip()
+        elif key == "flags" and not flags:
+            flags = set(value.split())
+    return {"model": model,
+            "vector_features": [f for f in VECTOR_FEATURES if f in flags] if flags else None}
+
+
 def reproduction_meta(command: str, profile_name: str, seconds: float, records,
                       planned: int, failed: list[str]) -> dict:
     """``provenance.json``: command, date, commits (HEAD, the last one that changed the
@@ -91,7 +126,8 @@ def reproduction_meta(command: str, profile_name: str, seconds: float, records,
                                  float(r.metrics.get("t_setup_s") or 0) for r in records), 1),
         "python": sys.version.split()[0], "machine": platform.platform(),
         "cpus": os.cpu_count(),
-        "versions": {p: _version(p) for p in ("drake", "casadi", "numpy", "scipy", "dask")},
+        "cpu": cpu_description(),
+        "versions": {p: _version(p) for p in _STACK},
         "run_commits": sorted({str(r.metrics.get("git_commit")) for r in records
                                if r.metrics.get("git_commit")}),
         "runs": len(records), "planned_runs": planned,

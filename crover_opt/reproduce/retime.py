@@ -11,9 +11,10 @@ the sweep (nothing else running), each C-ROVER run of Tables II and III has the 
 macro steps started from (``plan.json``'s ``state``) planned again, in order, by a fresh
 :class:`~crover_opt.macro.planner.MacroPlanner` (each plan warm-started from the last, as
 in the run), in rounds over all the runs so that a slow spell of the machine falls on every
-size alike, and the median over the rounds kept per step.  What is timed is what the run
-timed as OptiGMM's share of t_p (``GMMGuidance.step``): the plan, its first transport,
-the arrival test and, at the last approach, the coupling to the target.  EstGMM's share is
+size alike, and the fastest of the rounds kept per step (:data:`STATISTIC`).  What is
+timed is what the run timed as OptiGMM's share of t_p (``GMMGuidance.step``): the plan,
+its first transport, the arrival test and, at the last approach, the coupling to the
+target.  EstGMM's share is
 not re-timed (the robots' positions are not in the compact record): the re-timed t_p per
 macro step adds the run's own ``t_p_estimation_s``.
 
@@ -40,11 +41,20 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["RETIMED_FILE", "ROUNDS", "load_or_retime", "retime_records", "retimed_tp",
-           "planning_time", "optigmm_time"]
+__all__ = ["RETIMED_FILE", "ROUNDS", "STATISTIC", "load_or_retime", "retime_records",
+           "retimed_tp", "planning_time", "optigmm_time"]
 
 RETIMED_FILE = "tp_retimed.json"
 ROUNDS = 3
+# What is kept of a state's ROUNDS times: the fastest.  A shared machine only ever adds
+# time to a solve, so the minimum is the least disturbed estimate of the planner's own
+# cost (timeit's advice).  Measured (scripts/retime_stability.py, 9 rounds alone on the
+# machine, session 28, results/NOTES.md): the claim's max / min over sizes from three
+# consecutive groups of 3 rounds spread 1.24-1.35 (scenario1) and 1.22-1.36 (scenario2)
+# with the per-step median, 1.22-1.28 and 1.24-1.29 with the minimum; over all 9 rounds
+# 1.24 / 1.25 (median) and 1.27 / 1.27 (minimum).  Two re-timings by the median ten
+# minutes apart had given 1.21 / 1.31 and 1.47 / 1.26.
+STATISTIC = "minimum"
 
 
 def planning_time(planner, state) -> tuple[float, int]:
@@ -67,7 +77,10 @@ def optigmm_time(planner, state) -> tuple[float, int]:
 
 
 def _identity(record, code_commit: str | None) -> list:
-    return [record.metrics.get("git_commit"), record.metrics.get("t_s"), code_commit]
+    """What a re-timed record is of: the run, the run code it re-plans with, and how its
+    rounds are reduced (a record of another statistic is re-timed)."""
+    return [record.metrics.get("git_commit"), record.metrics.get("t_s"), code_commit,
+            STATISTIC]
 
 
 def retime_records(records: list, rounds: int = ROUNDS, *, progress: bool = False,
@@ -78,9 +91,10 @@ def retime_records(records: list, rounds: int = ROUNDS, *, progress: bool = Fals
 
     Each round replays every run's recorded states in order with a fresh planner (warm
     starts as in the run), so that a slow spell of a shared machine falls on every run
-    alike and the per-state median over the rounds discards it.  ``timed(planner, state)``
-    returns ``(seconds, SCP iterations)`` of what is timed: :func:`planning_time` (what the
-    run counts in t_p) or :func:`optigmm_time` (the solve alone)."""
+    alike and the per-state minimum over the rounds (:data:`STATISTIC`) discards it.
+    ``timed(planner, state)`` returns ``(seconds, SCP iterations)`` of what is timed:
+    :func:`planning_time` (what the run counts in t_p) or :func:`optigmm_time` (the solve
+    alone)."""
     import warnings
 
     from tqdm import tqdm
@@ -130,7 +144,8 @@ def retime_records(records: list, rounds: int = ROUNDS, *, progress: bool = Fals
         record.run_id: {
             "run": _identity(record, code),
             "code_commit": commit, "code_dirty": dirty, "rounds": rounds,
-            "planning_s": np.median(times[record.run_id], axis=0).tolist(),
+            "statistic": STATISTIC,
+            "planning_s": np.min(times[record.run_id], axis=0).tolist(),
             "iterations": iterations[record.run_id],
             # the SCP solve alone, as plan.json records it (the re-timed planning_s also
             # holds building the problem, the first transport and the arrival test)

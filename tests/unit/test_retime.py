@@ -102,9 +102,8 @@ def test_a_run_that_cannot_be_re_planned_is_left_out_with_a_warning(tmp_path):
         assert rt.retime_records([a], rounds=1) == {}
 
 
-def test_each_state_keeps_the_median_over_rounds_of_what_timed_returns(tmp_path,
-                                                                       monkeypatch):
-    """``timed`` is what is timed: its seconds, median over the rounds per state; its SCP
+def test_each_state_keeps_the_fastest_round_of_what_timed_returns(tmp_path, monkeypatch):
+    """``timed`` is what is timed: its seconds, the minimum over the rounds per state; its SCP
     iterations, those of the first round; states replayed in order by a fresh planner each
     round."""
     monkeypatch.setattr("crover_opt.macro.planner.MacroPlanner", lambda scenario: object())
@@ -113,8 +112,8 @@ def test_each_state_keeps_the_median_over_rounds_of_what_timed_returns(tmp_path,
               for x in (5.0, 6.0)]
     steps = [{"state": s, "optigmm": {"time_s": 0.5 + k}} for k, s in enumerate(states)]
     (a.folder / "plan.json").write_text(json.dumps({"macro_steps": steps}))
-    # round by round, state by state: the median [3, 11], the mean [18, 17], the last
-    # round [50, 11]
+    # round by round, state by state: the minimum [1, 10], the median [3, 11], the mean
+    # [18, 17], the last round [50, 11]
     seconds = iter([3.0, 30.0, 1.0, 10.0, 50.0, 11.0])
     seen = []
 
@@ -123,7 +122,8 @@ def test_each_state_keeps_the_median_over_rounds_of_what_timed_returns(tmp_path,
         return next(seconds), 7 + len(seen)
 
     entry = rt.retime_records([a], rounds=3, timed=timed)[a.run_id]
-    assert entry["planning_s"] == [3.0, 11.0]
+    assert entry["planning_s"] == [1.0, 10.0]
+    assert entry["statistic"] == rt.STATISTIC == "minimum"
     assert entry["iterations"] == [8, 9]
     assert entry["in_run_optigmm_s"] == [0.5, 1.5]
     assert [x for _, x in seen] == [5.0, 6.0] * 3
@@ -174,4 +174,16 @@ def test_re_planning_a_recorded_run_takes_its_own_scp_iterations(tmp_path):
     assert len(entry["planning_s"]) == len(plan) and min(entry["planning_s"]) > 0
     assert entry["rounds"] == 2
     assert entry["run"] == [record.metrics["git_commit"], record.metrics["t_s"],
-                            last_code_commit()]
+                            last_code_commit(), rt.STATISTIC]
+
+
+def test_records_of_another_statistic_are_re_timed(tmp_path, calls):
+    """A tp_retimed.json written before the minimum was kept (its key without the
+    statistic, its planning_s a median) is not reused."""
+    calls, code = calls
+    a = _record(tmp_path, "a", 1.0)
+    old = {a.run_id: {"run": [a.metrics.get("git_commit"), a.metrics.get("t_s"),
+                              code["commit"]], "planning_s": [9.0]}}
+    (tmp_path / rt.RETIMED_FILE).write_text(json.dumps(old))
+    kept = rt.load_or_retime(tmp_path, [a])
+    assert calls == [[a.run_id]] and kept[a.run_id]["planning_s"] != [9.0]
