@@ -20,7 +20,7 @@ from pathlib import Path
 from ..provenance import RUN_CODE, source_commit, source_dirty
 
 __all__ = ["staleness", "code_changed_since", "last_code_commit", "reproduction_meta",
-           "cpu_description", "VECTOR_FEATURES"]
+           "cpu_description", "blas_kernels", "VECTOR_FEATURES"]
 
 _ROOT = Path(__file__).resolve().parents[2]      # the checkout holding crover_opt/
 
@@ -105,6 +105,21 @@ def cpu_description(cpuinfo: str | None = None) -> dict:
             "vector_features": [f for f in VECTOR_FEATURES if f in flags] if flags else None}
 
 
+def blas_kernels() -> list[dict]:
+    """The BLAS libraries this process has loaded, each with the kernels it picked for the
+    host (OpenBLAS's ``architecture``, set by ``OPENBLAS_CORETYPE`` or found from the CPU)
+    and its version, from threadpoolctl.  With OpenBLAS's kernels forced to another type
+    (``OPENBLAS_CORETYPE=Prescott``) a run differs on the same host; with numba's target
+    or numpy's vector paths changed it does not (results/NOTES.md, session 28)."""
+    import numpy  # noqa: F401  (its BLAS, and scipy's, loaded before the libraries are listed)
+    import scipy.linalg  # noqa: F401
+    import threadpoolctl
+
+    return [{"api": i.get("internal_api"), "architecture": i.get("architecture"),
+             "version": i.get("version")}
+            for i in threadpoolctl.threadpool_info() if i.get("user_api") == "blas"]
+
+
 def reproduction_meta(command: str, profile_name: str, seconds: float, records,
                       planned: int, failed: list[str]) -> dict:
     """``provenance.json``: command, date, commits (HEAD, the last one that changed the
@@ -127,6 +142,7 @@ def reproduction_meta(command: str, profile_name: str, seconds: float, records,
         "python": sys.version.split()[0], "machine": platform.platform(),
         "cpus": os.cpu_count(),
         "cpu": cpu_description(),
+        "blas": blas_kernels(),
         "versions": {p: _version(p) for p in _STACK},
         "run_commits": sorted({str(r.metrics.get("git_commit")) for r in records
                                if r.metrics.get("git_commit")}),

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from crover_opt.reproduce.provenance import VECTOR_FEATURES, cpu_description
+from crover_opt.reproduce.provenance import VECTOR_FEATURES, blas_kernels, cpu_description
 
 CPUINFO = """processor\t: 0
 vendor_id\t: AuthenticAMD
@@ -35,3 +35,10 @@ def test_cpu_description_of_this_host_is_well_formed():
     cpu = cpu_description()
     assert set(cpu) == {"model", "vector_features"}
     assert cpu["vector_features"] is None or set(cpu["vector_features"]) <= set(VECTOR_FEATURES)
+
+
+def test_blas_kernels_name_each_loaded_blas_and_its_kernels():
+    kernels = blas_kernels()
+    assert kernels, "numpy and scipy load a BLAS"
+    for k in kernels:
+        assert set(k) == {"api", "architecture", "version"} and k["api"]
