@@ -146,7 +146,9 @@ class _Checker:
     def smallest_t(self) -> list[Claim]:
         """t is wall time, so it also measures the machine on the day a run was made: a
         comparison whose runs come from more than one checkout (``git_commit``, taken when
-        a sweep starts: one per sitting) says so, with each checkout's methods."""
+        a sweep's worker starts) says so, with each checkout's methods.  A checkout stands
+        for a sitting only roughly: the records hold no date, and one sitting can start
+        runs from two commits."""
         checks, notes, used, mixed = [], [], [], 0
         for scenario in COMPARISON_SCENARIOS.values():
             for n in self.p.large_sizes:
@@ -167,7 +169,8 @@ class _Checker:
                                 + ")" if len(sittings) > 1 else ""))
         if mixed:
             notes.append(f"{mixed} of {len(checks)} comparisons hold runs made from different "
-                         "checkouts, possibly on days of different machine speed")
+                         "checkouts: where those were different days, t also compares the "
+                         "machine's speed on those days")
         return [Claim("VII-B.1", "C-ROVER has the smallest t at large N_r (sizes "
                       f"{', '.join(map(str, self.p.large_sizes))}; a failed cell's t is "
                       "infinite)", _tally(checks), "; ".join(notes) or "no runs",
