@@ -75,8 +75,9 @@ def staleness(metrics: dict, *, changed=code_changed_since) -> str | None:
 _STACK = ("drake", "casadi", "numpy", "scipy", "dask", "numba", "llvmlite", "scikit-learn",
           "shapely", "threadpoolctl")
 
-# The CPU features that change compiled floating-point code: numba compiles its kernels for
-# the host CPU, OpenBLAS and numpy pick their kernels by these at run time.
+# The CPU features by which compiled floating-point code is chosen: numba compiles its
+# kernels for the host CPU, OpenBLAS and numpy pick their kernels by these at run time.  Of
+# the three only OpenBLAS's choice was seen to change a run (results/NOTES.md, session 28).
 VECTOR_FEATURES = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512dq", "avx512vl")
 
 
