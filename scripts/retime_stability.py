@@ -3,13 +3,13 @@
     .venv/bin/python scripts/retime_stability.py [--rounds 9] [--group 3] [--json OUT]
 
 ``crover reproduce`` re-times C-ROVER's planning alone on the 30 runs of Tables II and III
-(``crover_opt/reproduce/retime.py``: ``ROUNDS`` rounds over all runs, the per-step median
-kept) and checks "t_p per macro step is flat in N_r" (max / min over the sizes <= 1.3).
-This re-times the same runs ``--rounds`` times, one round over all runs at a time, keeps
-every round, and evaluates the claim's ratio per scenario on consecutive groups of
-``--group`` rounds (each group is one re-timing as the reproduction makes it) with the
-per-step median (the reproduction's statistic) and the per-step minimum, and on all rounds
-together.  The spread of the ratio over the groups is the noise of one re-timing.
+(``crover_opt/reproduce/retime.py``: ``ROUNDS`` rounds over all runs, the per-step minimum
+kept since session 28, the median before) and checks "t_p per macro step is flat in N_r"
+(max / min over the sizes <= 1.3).  This re-times the same runs ``--rounds`` times, one
+round over all runs at a time, keeps every round, and evaluates the claim's ratio per
+scenario on consecutive groups of ``--group`` rounds (each group is one re-timing as the
+reproduction makes it) with the per-step median and the per-step minimum, and on all
+rounds together.  The spread of the ratio over the groups is the noise of one re-timing.
 Run it alone on the machine: its times are the point.
 """
 
@@ -23,7 +23,7 @@ import numpy as np
 
 from crover_opt.reproduce.grid import COMPARISON_SCENARIOS, FULL, Grid
 from crover_opt.reproduce.records import load_record
-from crover_opt.reproduce.retime import retime_records
+from crover_opt.reproduce.retime import retime_records, retimed_tp
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,9 +51,8 @@ def ratios(records, rounds: dict, pick) -> dict:
             for r in records:
                 if r.spec.scenario != scenario or r.spec.robots != n:
                     continue
-                steps = max(int(r.metrics.get("macro_steps") or 0), 1)
-                planning = float(np.sum(pick(np.asarray(rounds[r.run_id]), axis=0)))
-                vals.append((planning + float(r.metrics.get("t_p_estimation_s") or 0)) / steps)
+                reduced = pick(np.asarray(rounds[r.run_id]), axis=0)
+                vals.append(retimed_tp(r, {r.run_id: {"planning_s": reduced}}))
             per[n] = float(np.mean(vals))
         out[scenario] = {"per_size": per, "ratio": max(per.values()) / min(per.values())}
     return out

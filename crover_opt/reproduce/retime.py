@@ -14,9 +14,8 @@ in the run), in rounds over all the runs so that a slow spell of the machine fal
 size alike, and the fastest of the rounds kept per step (:data:`STATISTIC`).  What is
 timed is what the run timed as OptiGMM's share of t_p (``GMMGuidance.step``): the plan,
 its first transport, the arrival test and, at the last approach, the coupling to the
-target.  EstGMM's share is
-not re-timed (the robots' positions are not in the compact record): the re-timed t_p per
-macro step adds the run's own ``t_p_estimation_s``.
+target.  EstGMM's share is not re-timed (the robots' positions are not in the compact
+record): the re-timed t_p per macro step adds the run's own ``t_p_estimation_s``.
 
 The records live in ``OUT/tp_retimed.json`` (not the older study in ``results/tp_retimed/``),
 one per run, keyed by the run it re-timed (its ``git_commit`` and ``t_s``) and the last
