@@ -248,7 +248,7 @@ class _Movie:
     def update(self, i: int) -> list:
         """Set the moving artists to frame ``i``; returns them."""
         from .sim.metrics import arrived
-        from .viz import _gmm_from_record, draw_gmm
+        from .viz import _gmm_from_record, arrived_percent, draw_gmm
 
         run, ax = self.run, self.ax
         row = int(self.rows[i])
@@ -273,7 +273,7 @@ class _Movie:
         if k is not None:
             text += f", macro step {k + 1} of {len(run.plans)}"
         if done is not None:
-            text += f", {100 * done.mean():.0f}% arrived"
+            text += f", {arrived_percent(float(done.mean()))} arrived"
         self.title.set_text(f"{text}\n{run.positions.shape[1]} robots")
         return [*self.patches, self.robots, self.title]
 

@@ -8,6 +8,7 @@ headless and under any backend, and never open a window.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib
@@ -156,10 +157,19 @@ def stop_phrase(metrics) -> str:
     return template.format(k=metrics.get("macro_steps", 0), t=metrics.get("sim_time_s", 0.0))
 
 
+def arrived_percent(fraction: float) -> str:
+    """The share of robots arrived, in whole per cent, for a title: ``"100%"`` only when
+    every robot arrived, otherwise rounded down (99.58 % is ``"99%"``, not ``"100%"``)."""
+    if fraction >= 1.0:
+        return "100%"
+    # (the small term keeps a share such as 0.29, whose 100 x is 28.999..., at 29)
+    return f"{min(math.floor(100.0 * fraction + 1e-9), 99):d}%"
+
+
 def run_summary(metrics) -> str:
     """One line on a run's outcome: how it ended, arrivals and clearances."""
     dij, dio = metrics.get("min_dij_m"), metrics.get("min_dio_m")
-    return (f"{stop_phrase(metrics)}, {100 * metrics['reached_fraction']:.0f}% arrived"
+    return (f"{stop_phrase(metrics)}, {arrived_percent(metrics['reached_fraction'])} arrived"
             + (f", closest pair {dij:.2f} m" if dij is not None else "")
             + (f", closest to an obstacle {dio:.2f} m" if dio is not None else ""))
 

@@ -13,7 +13,7 @@ import pytest
 from crover_opt.animate import frame_rows, plan_index
 from crover_opt.cli import main
 from crover_opt.scenario import load_scenario
-from crover_opt.viz import draw_run, new_figure, plot_run, stop_phrase
+from crover_opt.viz import arrived_percent, draw_run, new_figure, plot_run, stop_phrase
 
 GMM = {"weights": [1.0], "means": [[2.0, 2.5]], "covariances": [[[0.1, 0.0], [0.0, 0.1]]]}
 
@@ -33,6 +33,14 @@ def test_importing_viz_leaves_the_backend_alone():
 ])
 def test_stop_phrase(stopped, words):
     assert stop_phrase({"stopped": stopped, "macro_steps": 40, "sim_time_s": 43.2}) == words
+
+
+@pytest.mark.parametrize("fraction,words", [
+    (1.0, "100%"), (0.9958, "99%"), (0.999999, "99%"), (0.5, "50%"), (0.0, "0%"),
+    (0.0049, "0%"), (0.724, "72%"), (0.729, "72%"), (0.29, "29%"), (0.57, "57%"),
+])
+def test_arrived_percent_says_100_only_when_every_robot_arrived(fraction, words):
+    assert arrived_percent(fraction) == words
 
 
 def _fake_run(steps=4, rows=41, n=5):
