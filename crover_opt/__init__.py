@@ -26,6 +26,35 @@ from typing import TYPE_CHECKING, Any, Mapping
 
 __version__ = "0.1.0"
 
+# OpenBLAS (numpy's and scipy's) picks its kernels by the host CPU, and a run made with
+# other kernels differs: on one host, OPENBLAS_CORETYPE=Prescott (Katmai kernels) changed
+# a 50-robot run's D from 176.504 to 175.997 m, while numba's CPU target and numpy's vector
+# paths changed nothing (results/NOTES.md, session 28).  The closed loop carries that
+# rounding on, so the same run code and seeds gave other paths on another host.  Unless
+# the user chose kernels, every process that imports crover_opt before numpy uses
+# OpenBLAS's Haswell kernels (AVX2 and FMA, on every x86-64 CPU that has them), the ones
+# the reproduction's records of session 28 were made with; child processes (Dask workers)
+# inherit the choice.
+BLAS_CORETYPE = "Haswell"
+
+
+def _pin_blas_kernels() -> None:
+    import sys
+
+    if "OPENBLAS_CORETYPE" in os.environ or "numpy" in sys.modules:
+        return                    # the user's choice, or too late: the BLAS is loaded
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line.split(":", 1)[1].split() for line in f
+                          if line.startswith("flags")), [])
+    except OSError:
+        return                    # not Linux: leave OpenBLAS to its own choice
+    if {"avx2", "fma"} <= set(flags):
+        os.environ["OPENBLAS_CORETYPE"] = BLAS_CORETYPE
+
+
+_pin_blas_kernels()
+
 __all__ = ["__version__", "load_scenario", "bundled_scenarios", "run", "write_run",
            "Scenario", "RunResult", "RunSpec", "METHODS", "CONTROLLERS"]
 
