@@ -17,7 +17,14 @@ import sys
 import time
 from pathlib import Path
 
-from ..provenance import RUN_CODE, source_commit, source_dirty
+from ..provenance import (
+    RUN_CODE,
+    VECTOR_FEATURES,
+    blas_kernels,
+    cpu_description,
+    source_commit,
+    source_dirty,
+)
 
 __all__ = ["staleness", "code_changed_since", "last_code_commit", "reproduction_meta",
            "cpu_description", "blas_kernels", "VECTOR_FEATURES"]
@@ -74,52 +81,6 @@ def staleness(metrics: dict, *, changed=code_changed_since) -> str | None:
 # The packages whose compiled code computes a run (requirements.lock pins them all).
 _STACK = ("drake", "casadi", "numpy", "scipy", "dask", "numba", "llvmlite", "scikit-learn",
           "shapely", "threadpoolctl")
-
-# The CPU features by which compiled floating-point code is chosen: numba compiles its
-# kernels for the host CPU, OpenBLAS and numpy pick their kernels by these at run time.  Of
-# the three only OpenBLAS's choice was seen to change a run (results/NOTES.md, session 28).
-VECTOR_FEATURES = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512dq", "avx512vl")
-
-
-def cpu_description(cpuinfo: str | None = None) -> dict:
-    """The host CPU as Linux names it (``model name``) and which of
-    :data:`VECTOR_FEATURES` it has (``flags``), from ``/proc/cpuinfo`` (or the text given).
-
-    A run is the same to the bit when made again on one host (docs: results/NOTES.md,
-    session 28), not across hosts whose CPUs differ: the closed loop carries a rounding
-    difference on to other paths.  So the reproduction records the host it ran on.
-    """
-    if cpuinfo is None:
-        try:
-            cpuinfo = Path("/proc/cpuinfo").read_text()
-        except OSError:
-            return {"model": platform.processor() or None, "vector_features": None}
-    model, flags = None, set()
-    for line in cpuinfo.splitlines():
-        key, _, value = line.partition(":")
-        key = key.strip()
-        if key == "model name" and model is None:
-            model = value.strip()
-        elif key == "flags" and not flags:
-            flags = set(value.split())
-    return {"model": model,
-            "vector_features": [f for f in VECTOR_FEATURES if f in flags] if flags else None}
-
-
-def blas_kernels() -> list[dict]:
-    """The BLAS libraries this process has loaded, each with the kernels it picked for the
-    host (OpenBLAS's ``architecture``, set by ``OPENBLAS_CORETYPE`` or found from the CPU)
-    and its version, from threadpoolctl.  With OpenBLAS's kernels forced to another type
-    (``OPENBLAS_CORETYPE=Prescott``) a run differs on the same host; with numba's target
-    or numpy's vector paths changed it does not (results/NOTES.md, session 28)."""
-    import numpy  # noqa: F401  (its BLAS, and scipy's, loaded before the libraries are listed)
-    import scipy.linalg  # noqa: F401
-    import threadpoolctl
-
-    return [{"api": i.get("internal_api"), "architecture": i.get("architecture"),
-             "version": i.get("version")}
-            for i in threadpoolctl.threadpool_info() if i.get("user_api") == "blas"]
-
 
 def reproduction_meta(command: str, profile_name: str, seconds: float, records,
                       planned: int, failed: list[str]) -> dict:

@@ -47,3 +47,20 @@ def test_execute_keeps_the_start_provenance_and_records_its_command(monkeypatch)
                   command=["crover", "run", "uav_lab"])
     assert moved and run.metrics["git_commit"] == "before"
     assert run.metrics["command"] == ["crover", "run", "uav_lab"]
+
+
+def test_a_run_records_its_start_day_and_host():
+    """metrics.json says when the run started (the machine's speed that day is in its t)
+    and on which CPU and BLAS kernels (a run is the same to the bit only on one host)."""
+    import re
+    import time
+
+    from crover_opt.provenance import host, provenance
+
+    before = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    run = run_closed_loop(load_scenario("uav_lab", robots=3),
+                          LoopConfig(max_macro_steps=1, control=ControlConfig(solver="fast")))
+    started = run.metrics["started_utc"]
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", started) and started >= before
+    assert run.metrics["host"] == host() == provenance()["host"]
+    assert set(host()) == {"cpu", "blas"} and host()["blas"]
