@@ -19,7 +19,8 @@ whose rows admit nothing still gets the input that violates them least, and the 
 says so (counted by the caller), instead of a failed solve.
 
 :class:`ExactDMPC` builds the problem once with ``casadi.Opti``, compiles it with
-``Opti.to_function`` (Ipopt) and warm-starts every solve from the previous one.  The
+``Opti.to_function`` (Ipopt) and warm-starts every solve from the previous one: its
+states and inputs shifted one step, its constraint multipliers as they were.  The
 linearised batched QP (the ``fast`` solver of issue 4) is not written yet.
 """
 
@@ -63,6 +64,12 @@ class DMPCConfig:
     max_iter_cost: int = 50      # Gauss-Newton iterations before the exact re-solve
     mu_init: float = 1e-3        # Ipopt's first barrier parameter (warm-started solves)
     tol: float = 1e-6            # Ipopt's convergence tolerance
+    # Start each solve from the last solve's constraint multipliers as well as its shifted
+    # states and inputs (Ipopt's warm_start_init_point uses them; without them it starts
+    # the duals from zero).  On uav_lab (one macro step, 360 solves, alone on the machine;
+    # scripts/perf/exact_dmpc_stats.py) it cut Ipopt's iterations from 15.1 to 12.0 per
+    # solve and the mean solve from 60.9 to 45.1 ms (docs/perf_control_step.md, session 28).
+    warm_multipliers: bool = True
 
 
 @dataclass(frozen=True)
@@ -155,8 +162,8 @@ class ExactDMPC:
             raise ValueError(f"hessian must be 'auto', 'exact' or 'cost', got {cfg.hessian!r}")
         self.hessian = cfg.hessian if cfg.hessian != "auto" else (
             "cost" if model.capabilities.gauss_newton_hessian else "exact")
-        signature = ([x0, ref, u_prev, orca_n, orca_b, obs_n, obs_b, x, u],
-                     [x, u, ca.mmax(ca.vertcat(s_orca, ca.vec(s_obs)))])
+        signature = ([x0, ref, u_prev, orca_n, orca_b, obs_n, obs_b, x, u, opti.lam_g],
+                     [x, u, ca.mmax(ca.vertcat(s_orca, ca.vec(s_obs))), opti.lam_g])
         self._fn = self._compiled(opti, signature, self.hessian)
         # The exact-Hessian re-solve of a failed Gauss-Newton solve, compiled when first
         # needed (most controllers never need it).
@@ -164,6 +171,8 @@ class ExactDMPC:
         self._fn_exact = self._fn if self.hessian == "exact" else None
         self._guess_x: np.ndarray | None = None
         self._guess_u: np.ndarray | None = None
+        self._no_multipliers = np.zeros(opti.ng)
+        self._multipliers = self._no_multipliers
         self._u_prev = model.hover_input()
 
     def _compiled(self, opti, signature, hessian: str):
@@ -238,28 +247,37 @@ class ExactDMPC:
         else:  # shift the previous solution one step
             gx = np.c_[x0[:, None], self._guess_x[:, 2:], self._guess_x[:, -1:]]
             gu = np.c_[self._guess_u[:, 1:], self._guess_u[:, -1:]]
-        args = (x0, ref, self._u_prev, on, ob, pn, pb, gx, gu)
+        args = (x0, ref, self._u_prev, on, ob, pn, pb, gx, gu, self._multipliers)
         with CASADI_LOCK:   # a call from Python makes CasADi matrices (not thread-safe)
-            xs, us, slack = self._fn(*args)
+            xs, us, slack, lam = self._fn(*args)
             success = bool(self._fn.stats().get("success", False))
+            if not success and self._multipliers is not self._no_multipliers:
+                # The last solve's multipliers led Ipopt astray (ddr_lab: 133 failed solves
+                # in a run against 44 without them): the same problem again from zero duals.
+                args = (*args[:-1], self._no_multipliers)
+                xs, us, slack, lam = self._fn(*args)
+                success = bool(self._fn.stats().get("success", False))
             fallback = False
             if not success and self.hessian != "exact":
                 # The Gauss-Newton steps did not converge (large tracking residuals make the
                 # dropped curvature matter): the exact Hessian answers instead, counted.
                 if self._fn_exact is None:
                     self._fn_exact = self._compiled(self._opti, self._signature, "exact")
-                xs, us, slack = self._fn_exact(*args)
+                xs, us, slack, lam = self._fn_exact(*args)
                 success = bool(self._fn_exact.stats().get("success", False))
                 fallback = True
-        xs, us = np.asarray(xs), np.asarray(us)
+        xs, us, lam = np.asarray(xs), np.asarray(us), np.asarray(lam).ravel()
         if not np.all(np.isfinite(us)):
             # A failed solve: brake (hold position) and forget the guess.
             self._guess_x = self._guess_u = None
+            self._multipliers = self._no_multipliers
             u_now = model.hover_input()
             return DMPCSolution(u_now, np.tile(x0, (cfg.horizon + 1, 1)),
                                 np.tile(u_now, (cfg.horizon, 1)), np.inf, False,
                                 time.perf_counter() - t0, fallback)
         self._guess_x, self._guess_u = xs, us
+        self._multipliers = (lam if self.cfg.warm_multipliers and np.all(np.isfinite(lam))
+                             else self._no_multipliers)
         u_now = np.clip(us[:, 0], model.input_lower, model.input_upper)
         self._u_prev = u_now
         return DMPCSolution(u_now, xs.T, us.T, max(0.0, float(slack)), success,

@@ -114,3 +114,58 @@ def test_a_failed_gauss_newton_solve_is_answered_by_the_exact_hessian():
     np.testing.assert_allclose(a.inputs, b.inputs, atol=1e-9)
     with pytest.raises(ValueError, match="hessian"):
         ExactDMPC(model, DMPCConfig(hessian="bfgs"))
+
+
+def test_warm_multipliers_reach_the_cold_answer_in_fewer_iterations():
+    """The last solve's constraint multipliers as Ipopt's starting duals change its path,
+    not its answer: the quadrotor along a figure-eight with a wall row, each state solved
+    by a warm and a cold controller (to 1e-10), the same inputs; fewer iterations in all."""
+    model = model_for_robot(load_robot("quadrotor"), dt=0.1)
+    warm = ExactDMPC(model, DMPCConfig(tol=1e-10))
+    cold = ExactDMPC(model, DMPCConfig(tol=1e-10, warm_multipliers=False))
+    ref = figure_eight(1.0, 0.2)
+    wall = (np.array([[0.0, 1.0]]), np.array([0.15]))          # y <= 0.15
+    x = model.initial_state([0.0, 0.0])
+    iterations = {"warm": 0, "cold": 0}
+    for k in range(20):
+        r = ref(k * 0.1 + 0.1 * np.arange(1, 17))
+        a, b = warm.solve(x, r, obstacles=wall), cold.solve(x, r, obstacles=wall)
+        assert a.success and b.success
+        iterations["warm"] += warm._fn.stats()["iter_count"]
+        iterations["cold"] += cold._fn.stats()["iter_count"]
+        np.testing.assert_allclose(a.inputs, b.inputs, atol=1e-5)
+        x = np.asarray(model.step(x, b.u)).ravel()
+    assert not np.any(cold._multipliers) and np.any(warm._multipliers)
+    assert iterations["warm"] < iterations["cold"], iterations
+
+
+def test_a_solve_that_fails_from_warm_multipliers_is_solved_again_from_zero_duals():
+    """The recovery path: Ipopt not converging from the last solve's multipliers gets the
+    same problem once more from zero duals (before the exact-Hessian fall-back)."""
+    model = model_for_robot(load_robot("differential_drive"), dt=0.1)
+    ctl = ExactDMPC(model, DMPCConfig(tol=1e-10))
+    x = model.initial_state([0.0, 0.0], heading=0.0)
+    ref = np.tile([1.0, 0.0], (16, 1))
+    first = ctl.solve(x, ref)
+    assert first.success and np.any(ctl._multipliers)
+    real, seen = ctl._fn, []
+
+    class FailsWhenWarm:
+        def __call__(self, *args):
+            seen.append(np.array(args[-1]))
+            self.ok = not np.any(args[-1])
+            return real(*args)
+
+        def stats(self):
+            return {**real.stats(), "success": self.ok}
+
+    ctl._fn = ctl._fn_exact = FailsWhenWarm()
+    again = ctl.solve(x, ref)
+    assert len(seen) == 2 and np.any(seen[0]) and not np.any(seen[1])
+    assert again.success and not again.fallback
+    # the same problem (the rate term from the input applied last) solved by a cold
+    # controller: the same optimum (both to 1e-10: at the default 1e-6 the weakly weighted
+    # late inputs of the horizon differ by some 1e-5)
+    cold = ExactDMPC(model, DMPCConfig(tol=1e-10, warm_multipliers=False))
+    cold.applied(first.u)
+    np.testing.assert_allclose(again.inputs, cold.solve(x, ref).inputs, atol=1e-5)
