@@ -78,13 +78,20 @@ def cell_time(records: list[RunRecord]) -> float:
     return float(np.mean(ok)) if ok else math.inf
 
 
-def _checkouts(cells: dict[str, list[RunRecord]]) -> dict[str, list[str]]:
-    """The checkouts (``git_commit``, 7 digits) the runs of ``cells`` (method -> records)
-    were made from, each with its methods, in the order first met."""
+def _sittings(cells: dict[str, list[RunRecord]]) -> dict[str, list[str]]:
+    """The sittings the runs of ``cells`` (method -> records) were made in, each with its
+    methods, in the order first met.  A sitting is a checkout (``git_commit``, 7 digits)
+    and the day the run started (``started_utc``, recorded since 79decec;
+    older records give the checkout alone): the machine's speed changes from day to day
+    (docs/scaling.md), so a t comparison across days also compares those days."""
     out: dict[str, list[str]] = {}
     for method, records in cells.items():
         for r in records:
-            methods = out.setdefault(str(r.metrics.get("git_commit") or "unknown")[:7], [])
+            sitting = str(r.metrics.get("git_commit") or "unknown")[:7]
+            day = str(r.metrics.get("started_utc") or "")[:10]
+            if day:
+                sitting += f" on {day}"
+            methods = out.setdefault(sitting, [])
             if method not in methods:
                 methods.append(method)
     return out
@@ -160,17 +167,17 @@ class _Checker:
                 mine = times.pop("crover")
                 ok = math.isfinite(mine) and all(mine < t for t in times.values())
                 checks.append(ok)
-                sittings = _checkouts(cells)
+                sittings = _sittings(cells)
                 mixed += len(sittings) > 1
                 notes.append(f"{scenario} N={n}: t (min) C-ROVER {_f(mine / 60)} vs "
                              + ", ".join(f"{m} {_f(t / 60)}" for m, t in times.items())
-                             + (" (runs of checkouts " + ", ".join(
+                             + (" (runs of sittings " + ", ".join(
                                  f"{c} ({', '.join(ms)})" for c, ms in sittings.items())
                                 + ")" if len(sittings) > 1 else ""))
         if mixed:
             notes.append(f"{mixed} of {len(checks)} comparisons hold runs made from different "
-                         "checkouts: where those were different days, t also compares the "
-                         "machine's speed on those days")
+                         "sittings (checkout, and the day where the record has it): t also "
+                         "compares the machine's speed in those sittings")
         return [Claim("VII-B.1", "C-ROVER has the smallest t at large N_r (sizes "
                       f"{', '.join(map(str, self.p.large_sizes))}; a failed cell's t is "
                       "infinite)", _tally(checks), "; ".join(notes) or "no runs",

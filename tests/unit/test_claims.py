@@ -138,22 +138,42 @@ def test_smallest_t_moves_when_a_baseline_is_faster():
     assert _find(_verdicts(res), "smallest t") == FAILS
 
 
-def test_smallest_t_names_the_checkouts_when_its_runs_come_from_several():
+def test_smallest_t_names_the_sittings_when_its_runs_come_from_several():
     def evidence(res):
         (claim,) = [c for c in check_claims(GRID, res) if "smallest t" in c.claim]
         return claim.evidence
 
     res = _baseline()
-    assert "checkouts" not in evidence(res)          # one checkout: nothing to say
+    assert "sittings" not in evidence(res)           # one checkout: nothing to say
     n = PROFILE.large_sizes[-1]
     for spec in GRID.comparison_cell("scenario2", "tube", n):
         _edit(res, spec, git_commit="b" * 40)
     text = evidence(res)
     assert f"scenario2 N={n}: " in text
     mine = text.split(f"scenario2 N={n}: ")[1].split(";")[0]
-    assert "runs of checkouts aaaaaaa (crover, fc, pc, cc-adoc), bbbbbbb (tube)" in mine
-    assert "1 of " in text and "different checkouts" in text
+    assert "runs of sittings aaaaaaa (crover, fc, pc, cc-adoc), bbbbbbb (tube)" in mine
+    assert "1 of " in text and "different sittings" in text
     assert _find(_verdicts(res), "smallest t") == HOLDS      # the verdict is the times'
+
+
+def test_a_sitting_is_the_checkout_and_the_start_day_where_recorded():
+    """Records that say when they started (since 79decec) split one checkout's runs by
+    day: the same code on two days is two sittings; the same day is one."""
+    def evidence(res):
+        (claim,) = [c for c in check_claims(GRID, res) if "smallest t" in c.claim]
+        return claim.evidence
+
+    res = _baseline()
+    n = PROFILE.large_sizes[-1]
+    for method in TABLE_METHODS:
+        for spec in GRID.comparison_cell("scenario2", method, n):
+            _edit(res, spec, started_utc="2026-12-24T13:00:00Z")
+    assert "sittings" not in evidence(res)           # one checkout, one day
+    for spec in GRID.comparison_cell("scenario2", "fc", n):
+        _edit(res, spec, started_utc="2026-12-25T09:30:00Z")
+    mine = evidence(res).split(f"scenario2 N={n}: ")[1].split(";")[0]
+    assert ("runs of sittings aaaaaaa on 2026-12-24 (crover, pc, tube, cc-adoc), "
+            "aaaaaaa on 2026-12-25 (fc)") in mine, mine
 
 
 def test_safety_needs_pc_to_touch_and_crover_not_to():
