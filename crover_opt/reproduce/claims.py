@@ -152,10 +152,9 @@ class _Checker:
 
     def smallest_t(self) -> list[Claim]:
         """t is wall time, so it also measures the machine on the day a run was made: a
-        comparison whose runs come from more than one checkout (``git_commit``, taken when
-        a sweep's worker starts) says so, with each checkout's methods.  A checkout stands
-        for a sitting only roughly: the records hold no date, and one sitting can start
-        runs from two commits."""
+        comparison whose runs come from more than one sitting (:func:`_sittings`: the
+        checkout, and the start day where the record has it) says so, with each sitting's
+        methods."""
         checks, notes, used, mixed = [], [], [], 0
         for scenario in COMPARISON_SCENARIOS.values():
             for n in self.p.large_sizes:

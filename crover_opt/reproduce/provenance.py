@@ -22,6 +22,7 @@ from ..provenance import (
     VECTOR_FEATURES,
     blas_kernels,
     cpu_description,
+    host,
     source_commit,
     source_dirty,
 )
@@ -103,8 +104,7 @@ def reproduction_meta(command: str, profile_name: str, seconds: float, records,
                                  float(r.metrics.get("t_setup_s") or 0) for r in records), 1),
         "python": sys.version.split()[0], "machine": platform.platform(),
         "cpus": os.cpu_count(),
-        "cpu": cpu_description(),
-        "blas": blas_kernels(),
+        **host(),                       # "cpu" and "blas", as every run records them
         "versions": {p: _version(p) for p in _STACK},
         "run_commits": sorted({str(r.metrics.get("git_commit")) for r in records
                                if r.metrics.get("git_commit")}),

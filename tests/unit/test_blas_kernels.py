@@ -10,27 +10,28 @@ import sys
 
 import pytest
 
+from crover_opt.provenance import cpu_description
+
 PROBE = ("import crover_opt, numpy, scipy.linalg, threadpoolctl, json; print(json.dumps("
          "[i.get('architecture') for i in threadpoolctl.threadpool_info() "
          "if i.get('internal_api') == 'openblas']))")
 
 
-def _kernels(env_extra: dict, code: str = PROBE) -> list:
+def _environment(**extra: str) -> dict:
+    """This process's environment without a kernel choice, plus ``extra``."""
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
-    env.update(env_extra)
+    env.update(extra)
+    return env
+
+
+def _kernels(env_extra: dict, code: str = PROBE) -> list:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env=env, check=True).stdout
+                         env=_environment(**env_extra), check=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
 def _has_avx2_fma() -> bool:
-    try:
-        text = open("/proc/cpuinfo").read()
-    except OSError:
-        return False
-    flags = next((ln.split(":", 1)[1].split() for ln in text.splitlines()
-                  if ln.startswith("flags")), [])
-    return {"avx2", "fma"} <= set(flags)
+    return {"avx2", "fma"} <= set(cpu_description()["vector_features"] or ())
 
 
 @pytest.mark.skipif(not _has_avx2_fma(), reason="the host has no AVX2 and FMA")
@@ -49,7 +50,6 @@ def test_a_users_choice_is_kept():
 def test_numpy_imported_first_is_left_as_it_is():
     """Too late to choose: crover_opt does not set the variable then."""
     code = ("import os, numpy, crover_opt; print(repr(os.environ.get('OPENBLAS_CORETYPE')))")
-    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env=env, check=True).stdout.strip()
+                         env=_environment(), check=True).stdout.strip()
     assert out == "None"
