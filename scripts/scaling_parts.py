@@ -44,7 +44,7 @@ print(json.dumps({"placement_s": t1 - t0, "em_s": t2 - t1}))
 
 def measure(scenario: str, robots: int, out: Path, macro_steps: int | None,
             max_wall_time: float | None = None, *, env: dict | None = None,
-            cwd: Path | None = None) -> dict:
+            cwd: Path | None = None, max_time: float | None = None) -> dict:
     """One size's set-up and run, each in a fresh process (``env``, ``cwd``: theirs; e.g.
     ``PYTHONPATH`` of another checkout and a folder outside this one, as
     ``scripts/tc_by_run_code.py`` does)."""
@@ -61,6 +61,8 @@ def measure(scenario: str, robots: int, out: Path, macro_steps: int | None,
             cmd += ["--max-macro-steps", str(macro_steps)]
         if max_wall_time:
             cmd += ["--max-wall-time", str(max_wall_time)]
+        if max_time:
+            cmd += ["--max-time", str(max_time)]
         t0 = time.perf_counter()
         with open(out / f"n{robots}.log", "w") as log:   # the table alone on stdout
             done = subprocess.run(cmd, check=False, stdout=log, env=env, cwd=cwd)
@@ -105,9 +107,11 @@ def main(argv=None) -> int:
     ap.add_argument("--max-macro-steps", type=int, default=None)
     ap.add_argument("--max-wall-time", type=float, default=None,
                     help="wall seconds per run: a partial run is written and measured")
+    ap.add_argument("--max-time", type=float, default=None,
+                    help="simulated seconds per run (default: the scenario's bound)")
     args = ap.parse_args(argv)
-    rows = [measure(args.scenario, n, args.out, args.max_macro_steps, args.max_wall_time)
-            for n in args.robots]
+    rows = [measure(args.scenario, n, args.out, args.max_macro_steps, args.max_wall_time,
+                    max_time=args.max_time) for n in args.robots]
     print(f"{args.scenario}, one process per size (`scripts/scaling_parts.py`); the controller's"
           " parts are t_c per robot-step times `control_time_shares`.\n")
     print(table(rows))
