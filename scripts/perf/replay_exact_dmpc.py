@@ -8,9 +8,9 @@ the same calls, their answers compared (docs/perf_control_step.md, session 30)::
 
 ``record`` runs the lab's closed loop with the exact DMPC and keeps every robot's calls in
 order (``solve``'s state, waypoints, ORCA and obstacle rows; ``applied``'s input).
-``replay`` gives each robot's calls to one controller, reset between robots (its warm
-start then evolves as in the run, from the solver's own answers), and prints the build
-time and per solve the mean, median and 90th percentile of the wall time, and Ipopt's
+``replay`` gives each robot's calls to a controller of its own (its warm start then
+evolves as in the run, from the solver's own answers), and prints the first controller's
+build time and per solve the mean, median and 90th percentile of the wall time, and Ipopt's
 iterations; it saves every applied input.  ``compare`` prints the largest difference.
 """
 
@@ -66,10 +66,9 @@ def replay(calls_file: str, out: str) -> None:
     ctl = ExactDMPC(model)
     build = time.perf_counter() - t0
     times, inputs, iterations = [], [], []
-    for robot in calls["robots"]:
-        ctl._guess_x = ctl._guess_u = None          # a fresh robot
-        ctl._multipliers = ctl._no_multipliers
-        ctl._u_prev = model.hover_input()
+    for k, robot in enumerate(calls["robots"]):
+        if k:
+            ctl = ExactDMPC(model)    # a fresh robot: its warm start from nothing
         for call in robot:
             if call[0] == "applied":
                 ctl.applied(call[1])
