@@ -41,15 +41,12 @@ BLAS_CORETYPE = "Haswell"
 def _pin_blas_kernels() -> None:
     import sys
 
+    from .provenance import cpu_description  # (the standard library only: no numpy)
+
     if "OPENBLAS_CORETYPE" in os.environ or "numpy" in sys.modules:
         return                    # the user's choice, or too late: the BLAS is loaded
-    try:
-        with open("/proc/cpuinfo") as f:
-            flags = next((line.split(":", 1)[1].split() for line in f
-                          if line.startswith("flags")), [])
-    except OSError:
-        return                    # not Linux: leave OpenBLAS to its own choice
-    if {"avx2", "fma"} <= set(flags):
+    # (no /proc/cpuinfo, not Linux: no features, OpenBLAS left to its own choice)
+    if {"avx2", "fma"} <= set(cpu_description()["vector_features"] or ()):
         os.environ["OPENBLAS_CORETYPE"] = BLAS_CORETYPE
 
 
