@@ -66,9 +66,12 @@ class DMPCConfig:
     tol: float = 1e-6            # Ipopt's convergence tolerance
     # Start each solve from the last solve's constraint multipliers as well as its shifted
     # states and inputs (Ipopt's warm_start_init_point uses them; without them it starts
-    # the duals from zero).  On uav_lab (one macro step, 360 solves, alone on the machine;
-    # scripts/perf/exact_dmpc_stats.py) it cut Ipopt's iterations from 15.1 to 12.0 per
-    # solve and the mean solve from 60.9 to 45.1 ms (docs/perf_control_step.md, session 28).
+    # the duals from zero).  On uav_lab (`scripts/perf/exact_dmpc_stats.py uav_lab 2`, alone
+    # on the machine) it cut Ipopt's iterations from 16.7 to 14.4 per solve and the mean
+    # solve from 71.6 to 66.7 ms; ddr_lab 10.0 to 6.3 iterations, 14.1 to 9.7 ms.  Over a
+    # whole run the trajectory changes too: `crover run uav_lab` side by side with and
+    # without them, 52.6 against 52.5 ms per robot per step (docs/perf_control_step.md,
+    # sessions 28 and 29).
     warm_multipliers: bool = True
 
 
