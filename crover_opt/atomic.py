@@ -1,4 +1,5 @@
-"""Atomic file writers: a reader never sees a half-written file.
+"""Atomic file writers: a reader never sees a half-written file; and where the package's
+on-disk caches live (:func:`cache_root`).
 
 Each writer writes a temporary file in the target's folder and renames it over the target
 (``os.replace`` is atomic on POSIX).  This module imports nothing of the package, so that
@@ -15,7 +16,17 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_savez"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_savez",
+           "cache_root"]
+
+
+def cache_root() -> Path:
+    """The folder of the package's caches (the GC sets, the compiled DMPCs):
+    ``CROVER_CACHE_DIR``, else ``$XDG_CACHE_HOME/crover_opt`` (``~/.cache/crover_opt``)."""
+    base = os.environ.get("CROVER_CACHE_DIR")
+    if base:
+        return Path(base)
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "crover_opt"
 
 
 def _umask() -> int:

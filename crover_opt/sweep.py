@@ -44,7 +44,8 @@ import json
 import sys
 import time
 import tomllib
-from dataclasses import asdict, dataclass
+import warnings
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from .errors import InputError, ScenarioError
@@ -403,6 +404,7 @@ def run_sweep(sweep: SweepSpec, out, *, scheduler: str | None = None, progress: 
         else:
             todo.append(spec)
     if todo and run_missing:
+        compile_exact_dmpcs(todo)
         own = client is None
         cluster = None
         if own:
@@ -435,6 +437,50 @@ def run_sweep(sweep: SweepSpec, out, *, scheduler: str | None = None, progress: 
     else:
         write_table(list(rows.values()), out)
     return [rows[s.run_id] for s in sweep.runs if s.run_id in rows]
+
+
+def compile_exact_dmpcs(specs) -> int:
+    """Compile (or find on disk) the exact DMPC of every run of ``specs`` that uses it,
+    before the workers start: otherwise the first lab run of each model compiles it inside
+    its set-up (about 2 min for the quadrotor, crover_opt/micro/codegen.py) and its
+    neighbour waits for it, both counted in their t.  Returns how many problems.
+
+    A spec that does not load (a bad scenario) is left for its run to report.  A method
+    with its own controller settings (PC's) may not use the library built for it.
+    """
+    from .micro.codegen import codegen_enabled
+    from .micro.dmpc import ExactDMPC
+    from .micro.models import model_for_robot
+    from .scenario import ScenarioError
+
+    seen: set = set()
+    if not codegen_enabled():   # nothing to put on disk
+        return 0
+    # The swarm's size, seed, alpha and kappa do not change the robot or its DMPC: each
+    # scenario's settings are loaded once, not once per run (174 in the reproduction).
+    settings = dict.fromkeys(replace(spec, robots=None, seed=None, alpha=None, kappa=None)
+                             for spec in specs)
+    for spec in settings:
+        try:
+            scenario = spec.load_scenario()
+        except (ScenarioError, OSError, ValueError):
+            continue
+        control = spec.loop_config(scenario).control
+        if control.solver != "exact" or not control.dmpc.codegen:
+            continue
+        robot = scenario.swarm.robot
+        key = (robot.model, robot.radius, robot.v_max, tuple(sorted(robot.params.items())),
+               scenario.controller.dt, control.dmpc)
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            ExactDMPC(model_for_robot(scenario.swarm.robot, dt=scenario.controller.dt),
+                      control.dmpc)
+        except Exception as exc:   # noqa: BLE001  (the run itself will say what is wrong)
+            warnings.warn(f"{spec.run_id}: its exact DMPC was not built before the sweep "
+                          f"({exc}); the run builds it", stacklevel=2)
+    return len(seen)
 
 
 def _execute(client, todo, out: Path, rows: dict, progress: bool) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,12 @@ from hypothesis import settings
 settings.register_profile("crover", max_examples=60, deadline=None, derandomize=True,
                           database=None)  # no saved examples: every run is the same run
 settings.load_profile("crover")
+
+# The exact DMPC compiles its NLP to C once per machine (crover_opt/micro/codegen.py: 5 s
+# for a short differential-drive horizon, about 2 min for the quadrotor's two Hessians);
+# the tests use the interpreted functions, which give the same answers to the bit
+# (tests/unit/test_codegen.py compiles and compares).  Subprocesses inherit it.
+os.environ.setdefault("CROVER_CODEGEN", "0")
 
 _BENCHMARKS = Path(__file__).parent / "benchmarks"
 

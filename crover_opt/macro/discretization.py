@@ -39,13 +39,12 @@ variables with Drake's log-det cost, exponential and PSD cones, Clarabel).
 from __future__ import annotations
 
 import hashlib
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_savez
+from ..atomic import atomic_savez, cache_root
 from ..errors import SolverError
 from ..geometry import Polygon, signed_distances, union_signed_distance
 from ..gmm import gaussian_densities
@@ -237,10 +236,7 @@ def risk_aware_covariances(weight_matrices: np.ndarray, lb: float, ub: float,
 
 
 def _cache_dir() -> Path:
-    base = os.environ.get("CROVER_CACHE_DIR")
-    if base:
-        return Path(base)
-    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "crover_opt"
+    return cache_root()
 
 
 def _cache_key(bounds, obstacles, settings: tuple) -> str:

@@ -223,6 +223,16 @@ class SwarmController:
     def horizon(self) -> int:
         return self.cfg.dmpc.horizon
 
+    @property
+    def exact_compiled(self) -> bool | None:
+        """Whether the exact DMPC's functions run compiled (micro/codegen.py); None for
+        the fast DMPC."""
+        if self.solver != "exact":
+            return None
+        from .dmpc import _OptiCall
+
+        return all(isinstance(ctl._fn, _OptiCall) for ctl in self._exact)
+
     def step(self, states, velocities, references, *, active=None) -> tuple[np.ndarray,
                                                                           StepReport]:
         """The inputs ``(R, n_u)`` for this control step.

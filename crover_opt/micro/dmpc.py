@@ -18,19 +18,24 @@ The collision rows are soft, with slacks penalised by ``slack_weight``: a crowde
 whose rows admit nothing still gets the input that violates them least, and the slack
 says so (counted by the caller), instead of a failed solve.
 
-:class:`ExactDMPC` builds the problem once with ``casadi.Opti``, compiles it with
-``Opti.to_function`` (Ipopt) and warm-starts every solve from the previous one: its
-states and inputs shifted one step, its constraint multipliers as they were.  The
-linearised batched QP (the ``fast`` solver of issue 4) is not written yet.
+:class:`ExactDMPC` builds the problem once per model and configuration with
+``casadi.Opti`` and Ipopt, shared by every robot of the model in the process (the NLP is
+the same; its parameters are inputs), with its functions compiled to C and kept on disk
+(:mod:`crover_opt.micro.codegen`; interpreted when ``CROVER_CODEGEN=0`` or without a C
+compiler, to the same answers).  Each robot warm-starts its solve from its previous one:
+its states and inputs shifted one step, its constraint multipliers as they were.  The
+linearised batched QP (the ``fast`` solver) is :mod:`crover_opt.micro.fast_dmpc`.
 """
 
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
 
+from .codegen import compiled_nlpsol
 from .models import CASADI_LOCK, RobotModel
 
 __all__ = ["DMPCConfig", "DMPCSolution", "ExactDMPC"]
@@ -73,6 +78,10 @@ class DMPCConfig:
     # without them, 52.6 against 52.5 ms per robot per step (docs/perf_control_step.md,
     # sessions 28 and 29).
     warm_multipliers: bool = True
+    # Compile the NLP's functions to C once per machine (codegen.py; the same answers to
+    # the bit).  uav_lab, 360 recorded solves replayed: 57.5 against 83.3 ms per solve
+    # (docs/perf_control_step.md, session 30).
+    codegen: bool = True
 
 
 @dataclass(frozen=True)
@@ -86,18 +95,15 @@ class DMPCSolution:
     fallback: bool = False   # the Gauss-Newton solve failed and the exact one answered
 
 
-class ExactDMPC:
-    """The nonlinear DMPC of one robot, compiled once, warm-started between steps."""
+class _Problem:
+    """The NLP of eq. (12) for one model and configuration, with its compiled solvers:
+    shared by every robot of that model in the process (each robot's warm start is its
+    own, in :class:`ExactDMPC`)."""
 
-    def __init__(self, model: RobotModel, config: DMPCConfig | None = None) -> None:
-        with CASADI_LOCK:       # CasADi's construction is not thread-safe (models.py)
-            self._build(model, config)
-
-    def _build(self, model: RobotModel, config: DMPCConfig | None) -> None:
+    def __init__(self, model: RobotModel, cfg: DMPCConfig) -> None:
         import casadi as ca
 
-        cfg = config or DMPCConfig()
-        self.model, self.cfg = model, cfg
+        self.name, self.cfg = model.name, cfg   # (not the model: _PROBLEMS' entry dies with it)
         n, nx, nu = cfg.horizon, model.n_x, model.n_u
         opti = ca.Opti()
         x = opti.variable(nx, n + 1)
@@ -161,26 +167,31 @@ class ExactDMPC:
             opti.subject_to(s_alt >= 0)
             cost += cfg.altitude_weight * ca.sum1(s_alt)
         opti.minimize(cost)
-        if cfg.hessian not in ("auto", "exact", "cost"):
-            raise ValueError(f"hessian must be 'auto', 'exact' or 'cost', got {cfg.hessian!r}")
         self.hessian = cfg.hessian if cfg.hessian != "auto" else (
             "cost" if model.capabilities.gauss_newton_hessian else "exact")
         signature = ([x0, ref, u_prev, orca_n, orca_b, obs_n, obs_b, x, u, opti.lam_g],
                      [x, u, ca.mmax(ca.vertcat(s_orca, ca.vec(s_obs))), opti.lam_g])
-        self._fn = self._compiled(opti, signature, self.hessian)
-        # The exact-Hessian re-solve of a failed Gauss-Newton solve, compiled when first
-        # needed (most controllers never need it).
+        self.fn = self._compiled(opti, signature, self.hessian)
+        self.ng = opti.ng
         self._opti, self._signature = opti, signature
-        self._fn_exact = self._fn if self.hessian == "exact" else None
-        self._guess_x: np.ndarray | None = None
-        self._guess_u: np.ndarray | None = None
-        self._no_multipliers = np.zeros(opti.ng)
-        self._multipliers = self._no_multipliers
-        self._u_prev = model.hover_input()
+        self._fn_exact = self.fn if self.hessian == "exact" else None
+        if self._fn_exact is None and isinstance(self.fn, _OptiCall):
+            # Compiled: the exact-Hessian re-solve of a failed Gauss-Newton solve is built
+            # now, its compile set-up time, not inside the first solve that needs it.
+            self._fn_exact = self._compiled(opti, signature, "exact")
+
+    @property
+    def fn_exact(self):
+        """The exact-Hessian re-solve (interpreted: built when first needed, 0.5 s that
+        most controllers never spend)."""
+        if self._fn_exact is None:
+            self._fn_exact = self._compiled(self._opti, self._signature, "exact")
+        return self._fn_exact
 
     def _compiled(self, opti, signature, hessian: str):
-        """The NLP as one CasADi function (Ipopt inside), with the exact Hessian of the
-        Lagrangian or the cost's (:meth:`_cost_hessian`)."""
+        """The NLP as one function ``signature[0] -> signature[1]`` (Ipopt inside), with
+        the exact Hessian of the Lagrangian or the cost's (:meth:`_cost_hessian`); its
+        functions compiled to C when ``cfg.codegen`` (:mod:`.codegen`)."""
         cfg = self.cfg
         options = {"print_time": False, "error_on_fail": False, "expand": True}
         ipopt = {"print_level": 0, "sb": "yes", "tol": cfg.tol, "warm_start_init_point": "yes",
@@ -189,6 +200,13 @@ class ExactDMPC:
         if hessian == "cost":
             options["hess_lag"] = self._cost_hessian(opti)
             ipopt.update(hessian_constant="yes", max_iter=min(cfg.max_iter, cfg.max_iter_cost))
+        if cfg.codegen:
+            nlp = {"x": opti.x, "p": opti.p, "f": opti.f, "g": opti.g}
+            solver = compiled_nlpsol(f"dmpc_{self.name}_{hessian}", nlp,
+                                     {**options, "ipopt": ipopt},
+                                     label=f"{self.name} DMPC ({hessian} Hessian)")
+            if solver is not None:
+                return _OptiCall(opti, signature, solver)
         opti.solver("ipopt", options, ipopt)
         return opti.to_function(f"dmpc_{hessian}", *signature)
 
@@ -211,6 +229,70 @@ class ExactDMPC:
         lam_g = ca.MX.sym("lam_g", opti.ng)
         return ca.Function("cost_hessian", [x, p, lam_f, lam_g],
                            [lam_f * ca.triu(ca.sparsify(hess))])
+
+
+class _OptiCall:
+    """``Opti.to_function``'s call around an ``nlpsol`` built elsewhere (a compiled
+    library): the parameters packed into ``p`` and the bounds (some depend on them), the
+    guessed states and inputs into ``x0`` (the slacks from zero, as Opti starts them),
+    the answer unpacked; :meth:`stats` is the solver's."""
+
+    def __init__(self, opti, signature, solver) -> None:
+        import casadi as ca
+
+        inputs, outputs = signature
+        *parameters, x_guess, u_guess, _ = inputs
+        others = [v for v in ca.symvar(opti.x)
+                  if not (ca.is_equal(v, x_guess) or ca.is_equal(v, u_guess))]
+        zeros = [ca.MX.zeros(v.sparsity()) for v in others]
+        self._pack = ca.Function("pack", parameters, [opti.p, opti.lbg, opti.ubg])
+        self._start = ca.Function("start", [x_guess, u_guess],
+                                  [ca.substitute([opti.x], others, zeros)[0]])
+        self._unpack = ca.Function("unpack", [opti.x], outputs[:-1])
+        self._solver = solver
+
+    def __call__(self, *args):
+        *parameters, x_guess, u_guess, lam_g = args
+        p, lbg, ubg = self._pack(*parameters)
+        result = self._solver(x0=self._start(x_guess, u_guess), p=p, lbg=lbg, ubg=ubg,
+                              lam_g0=lam_g)
+        return (*self._unpack(result["x"]), result["lam_g"])
+
+    def stats(self) -> dict:
+        return self._solver.stats()
+
+
+# One problem per (model, configuration) in the process: the robots of a run share it.
+# Kept while the model lives (the key's id is not reused while it does).
+_PROBLEMS: dict[tuple[int, DMPCConfig], _Problem] = {}
+
+
+def _problem(model: RobotModel, cfg: DMPCConfig) -> _Problem:
+    key = (id(model), cfg)
+    problem = _PROBLEMS.get(key)
+    if problem is None:
+        problem = _PROBLEMS[key] = _Problem(model, cfg)
+        weakref.finalize(model, _PROBLEMS.pop, key, None)
+    return problem
+
+
+class ExactDMPC:
+    """The nonlinear DMPC of one robot: the model's shared, compiled problem, and this
+    robot's warm start between steps."""
+
+    def __init__(self, model: RobotModel, config: DMPCConfig | None = None) -> None:
+        cfg = config or DMPCConfig()
+        if cfg.hessian not in ("auto", "exact", "cost"):
+            raise ValueError(f"hessian must be 'auto', 'exact' or 'cost', got {cfg.hessian!r}")
+        with CASADI_LOCK:       # CasADi's construction is not thread-safe (models.py)
+            problem = _problem(model, cfg)
+        self.model, self.cfg, self.hessian = model, cfg, problem.hessian
+        self._problem, self._fn = problem, problem.fn
+        self._guess_x: np.ndarray | None = None
+        self._guess_u: np.ndarray | None = None
+        self._no_multipliers = np.zeros(problem.ng)
+        self._multipliers = self._no_multipliers
+        self._u_prev = model.hover_input()
 
     def _pad(self, normal, offset, rows: int) -> tuple[np.ndarray, np.ndarray]:
         n_out = np.zeros((rows, 2))
@@ -264,10 +346,9 @@ class ExactDMPC:
             if not success and self.hessian != "exact":
                 # The Gauss-Newton steps did not converge (large tracking residuals make the
                 # dropped curvature matter): the exact Hessian answers instead, counted.
-                if self._fn_exact is None:
-                    self._fn_exact = self._compiled(self._opti, self._signature, "exact")
-                xs, us, slack, lam = self._fn_exact(*args)
-                success = bool(self._fn_exact.stats().get("success", False))
+                fn_exact = self._problem.fn_exact
+                xs, us, slack, lam = fn_exact(*args)
+                success = bool(fn_exact.stats().get("success", False))
                 fallback = True
         xs, us, lam = np.asarray(xs), np.asarray(us), np.asarray(lam).ravel()
         if not np.all(np.isfinite(us)):

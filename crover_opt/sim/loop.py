@@ -173,6 +173,7 @@ class RunResult:
     kappa: float | None = None
     faults: Faults = field(default_factory=Faults)
     controller: str = "fast"                      # the DMPC that ran: "fast" or "exact"
+    controller_compiled: bool | None = None       # the exact DMPC compiled to C (or not)
     metrics: dict = field(default_factory=dict)
     files: dict = field(default_factory=dict)     # the files written, by name
 
@@ -317,7 +318,8 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, guidance=None
                     headings=np.array(swarm.headings), dt=dt, radius=model.radius,
                     stopped=stopped, t_s=time.perf_counter() - wall0, t_setup_s=setup_s,
                     tally=tally, stuck=swarm.stuck, method=guidance.name,
-                    kappa=guidance.kappa, faults=cfg.faults, controller=controller.solver)
+                    kappa=guidance.kappa, faults=cfg.faults, controller=controller.solver,
+                    controller_compiled=controller.exact_compiled)
     run.metrics = run_metrics(run, origin)
     return run
 

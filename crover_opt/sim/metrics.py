@@ -210,5 +210,8 @@ def run_metrics(run, origin: dict | None = None) -> dict:
         "dt": float(run.dt), "radius_m": float(run.radius),
         "robot_model": sc.swarm.robot.model,
         "controller": run.controller,
+        # the exact DMPC's functions compiled to C (micro/codegen.py; the same answers,
+        # quicker) or interpreted; null for the fast DMPC
+        "dmpc_compiled": run.controller_compiled,
         **(origin if origin is not None else provenance()),
     }

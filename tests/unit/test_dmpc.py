@@ -159,7 +159,7 @@ def test_a_solve_that_fails_from_warm_multipliers_is_solved_again_from_zero_dual
         def stats(self):
             return {**real.stats(), "success": self.ok}
 
-    ctl._fn = ctl._fn_exact = FailsWhenWarm()
+    ctl._fn = FailsWhenWarm()   # (the exact Hessian: no Gauss-Newton fall-back)
     again = ctl.solve(x, ref)
     assert len(seen) == 2 and np.any(seen[0]) and not np.any(seen[1])
     assert again.success and not again.fallback
