@@ -1,0 +1,86 @@
+"""Compare re-made runs' compact records with those a git revision holds.
+
+After a change that should move no answer (a refactoring, a compiled solver), the re-made
+reproduction's records must agree with the old ones in everything but timings and
+provenance::
+
+    .venv/bin/python scripts/compare_records.py results/sweep --rev HEAD
+
+For each finished run under ``DIR/runs`` whose ``metrics.json`` the revision also holds, it
+compares metrics.json without its timing and provenance keys, and plan.json without its
+``time_s`` entries, and prints the runs that differ with the keys that differ.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+# metrics.json keys that are wall-clock figures or provenance: they differ from make to make.
+UNTIMED_SKIP = frozenset((
+    "t_s", "t_p_s", "t_c_s", "t_p_per_macro_step_s", "t_p_estimation_s",
+    "t_c_per_control_step_s", "t_c_per_robot_step_us", "dmpc_time_per_robot_ms", "t_setup_s",
+    "peak_memory_mb", "control_time_shares", "version", "git_commit", "git_dirty", "command",
+    "dmpc_compiled"))
+PLAN_TIMING_KEYS = ("time_s",)
+
+
+def _untimed_plan(record):
+    if isinstance(record, dict):
+        return {k: _untimed_plan(v) for k, v in record.items() if k not in PLAN_TIMING_KEYS}
+    if isinstance(record, list):
+        return [_untimed_plan(v) for v in record]
+    return record
+
+
+def _at_revision(rev: str, path: Path):
+    done = subprocess.run(["git", "show", f"{rev}:{path.as_posix()}"], capture_output=True,
+                          text=True)
+    return json.loads(done.stdout) if done.returncode == 0 else None
+
+
+def compare(sweep_dir: Path, rev: str) -> tuple[int, int, list[str]]:
+    """Return (compared, identical, lines describing each difference)."""
+    compared = identical = 0
+    lines = []
+    for run in sorted((sweep_dir / "runs").iterdir()):
+        metrics_path = run / "metrics.json"
+        if not metrics_path.is_file():
+            continue
+        old_metrics = _at_revision(rev, metrics_path)
+        if old_metrics is None:
+            continue
+        new_metrics = json.loads(metrics_path.read_text())
+        compared += 1
+        keys = sorted((set(old_metrics) | set(new_metrics)) - UNTIMED_SKIP)
+        differ = [k for k in keys if old_metrics.get(k) != new_metrics.get(k)]
+        old_plan = _at_revision(rev, run / "plan.json")
+        if old_plan is not None and (run / "plan.json").is_file():
+            new_plan = json.loads((run / "plan.json").read_text())
+            if _untimed_plan(old_plan) != _untimed_plan(new_plan):
+                differ.append("plan.json")
+        if differ:
+            lines.append(f"{run.name}: " + ", ".join(differ))
+        else:
+            identical += 1
+    return compared, identical, lines
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sweep_dir", type=Path)
+    parser.add_argument("--rev", default="HEAD", help="the revision holding the old records")
+    args = parser.parse_args(argv)
+    compared, identical, lines = compare(args.sweep_dir, args.rev)
+    for line in lines:
+        print(line)
+    print(f"{compared} runs compared, {identical} identical but timings and provenance, "
+          f"{compared - identical} differ")
+    return 0 if compared == identical else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
