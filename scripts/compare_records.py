@@ -8,7 +8,7 @@ provenance::
 
 For each finished run under ``DIR/runs`` whose ``metrics.json`` the revision also holds, it
 compares metrics.json without its timing and provenance keys, and plan.json without its
-``time_s`` entries, and prints the runs that differ with the keys that differ.
+``time_s`` and ``estimation_time_s`` entries, and prints the runs that differ with the keys that differ.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ UNTIMED_SKIP = frozenset((
     "t_s", "t_p_s", "t_c_s", "t_p_per_macro_step_s", "t_p_estimation_s",
     "t_c_per_control_step_s", "t_c_per_robot_step_us", "dmpc_time_per_robot_ms", "t_setup_s",
     "peak_memory_mb", "control_time_shares", "version", "git_commit", "git_dirty", "command",
-    "dmpc_compiled"))
-PLAN_TIMING_KEYS = ("time_s",)
+    "dmpc_compiled", "started_utc", "host"))
+PLAN_TIMING_KEYS = ("time_s", "estimation_time_s")
 
 
 def _untimed_plan(record):
