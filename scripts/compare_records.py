@@ -8,7 +8,8 @@ provenance::
 
 For each finished run under ``DIR/runs`` whose ``metrics.json`` the revision also holds, it
 compares metrics.json without its timing and provenance keys, and plan.json without its
-``time_s`` and ``estimation_time_s`` entries, and prints the runs that differ with the keys that differ.
+``time_s`` and ``estimation_time_s`` entries, and prints the runs that differ with the
+keys that differ.
 """
 
 from __future__ import annotations
