@@ -25,15 +25,17 @@ CASES = (("scenario1", 250, "crover", 3), ("ddr_lab", None, "crover", 3),
          ("scenario1", 50, "cc-adoc", 2),
          ("scenario2", 50, "kappa0", 2),
          ("agv_lab", None, "crover", 2))   # Ackermann, the lab's exact DMPC
-# Wall-clock entries of the planning records (they differ from run to run).
-TIMING_KEYS = ("time_s",)
+# Wall-clock entries of the planning records (they differ from run to run): OptiGMM's
+# time_s and, since 66e3f31, each macro step's estimation_time_s.
+TIMING_KEYS = ("time_s", "estimation_time_s")
 
 
-def _untimed(record):
+def untimed(record):
+    """The planning records (plan.json's, or a run's ``plans``) without their timings."""
     if isinstance(record, dict):
-        return {k: _untimed(v) for k, v in record.items() if k not in TIMING_KEYS}
+        return {k: untimed(v) for k, v in record.items() if k not in TIMING_KEYS}
     if isinstance(record, list):
-        return [_untimed(v) for v in record]
+        return [untimed(v) for v in record]
     return record
 
 
@@ -46,7 +48,7 @@ def fingerprint(scenario: str, robots, method: str, macro_steps: int) -> str:
                      LoopConfig(max_macro_steps=macro_steps))
     motion = hashlib.sha256(np.ascontiguousarray(run.positions).tobytes()
                             + np.ascontiguousarray(run.headings).tobytes()).hexdigest()
-    plans = hashlib.sha256(json.dumps(_untimed(run.plans), sort_keys=True,
+    plans = hashlib.sha256(json.dumps(untimed(run.plans), sort_keys=True,
                                       default=str).encode()).hexdigest()
     return (f"{scenario} n={robots} {method} k={macro_steps}: steps {run.control_steps} "
             f"motion {motion[:16]} plans {plans[:16]}")

@@ -8,7 +8,7 @@ provenance::
 
 For each finished run under ``DIR/runs`` whose ``metrics.json`` the revision also holds, it
 compares metrics.json without its timing and provenance keys, and plan.json without its
-``time_s`` and ``estimation_time_s`` entries, and prints the runs that differ with the
+timings (``bit_identity.untimed``), and prints the runs that differ with the
 keys that differ.
 """
 
@@ -20,21 +20,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+from bit_identity import untimed  # scripts/ is on sys.path
+
 # metrics.json keys that are wall-clock figures or provenance: they differ from make to make.
 UNTIMED_SKIP = frozenset((
     "t_s", "t_p_s", "t_c_s", "t_p_per_macro_step_s", "t_p_estimation_s",
     "t_c_per_control_step_s", "t_c_per_robot_step_us", "dmpc_time_per_robot_ms", "t_setup_s",
     "peak_memory_mb", "control_time_shares", "version", "git_commit", "git_dirty", "command",
     "dmpc_compiled", "started_utc", "host"))
-PLAN_TIMING_KEYS = ("time_s", "estimation_time_s")
-
-
-def _untimed_plan(record):
-    if isinstance(record, dict):
-        return {k: _untimed_plan(v) for k, v in record.items() if k not in PLAN_TIMING_KEYS}
-    if isinstance(record, list):
-        return [_untimed_plan(v) for v in record]
-    return record
 
 
 def _at_revision(rev: str, path: Path):
@@ -61,7 +54,7 @@ def compare(sweep_dir: Path, rev: str) -> tuple[int, int, list[str]]:
         old_plan = _at_revision(rev, run / "plan.json")
         if old_plan is not None and (run / "plan.json").is_file():
             new_plan = json.loads((run / "plan.json").read_text())
-            if _untimed_plan(old_plan) != _untimed_plan(new_plan):
+            if untimed(old_plan) != untimed(new_plan):
                 differ.append("plan.json")
         if differ:
             lines.append(f"{run.name}: " + ", ".join(differ))
