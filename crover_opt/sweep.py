@@ -451,7 +451,6 @@ def compile_exact_dmpcs(specs) -> int:
     from .micro.codegen import codegen_enabled
     from .micro.dmpc import ExactDMPC
     from .micro.models import model_for_robot
-    from .scenario import ScenarioError
 
     seen: set = set()
     if not codegen_enabled():   # nothing to put on disk
