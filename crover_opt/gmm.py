@@ -9,6 +9,7 @@ the component weights.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 from scipy.optimize import linprog
@@ -306,12 +307,28 @@ def interpolate_mixtures(p: GaussianMixture, q: GaussianMixture, t: float,
     return GaussianMixture(weights / weights.sum(), np.array(means), np.array(covs))
 
 
+@cache
+def _thread_pools():
+    """The BLAS and OpenMP pools loaded once scikit-learn's mixture is (found once)."""
+    import sklearn.mixture  # noqa: F401  (its OpenMP runtime too, loaded before the listing)
+    import threadpoolctl
+
+    return threadpoolctl.ThreadpoolController()
+
+
 def fit_gmm(points, n_components: int | None = None, *, max_components: int = 8,
             seed: int = 0, reg_covar: float = 1e-6) -> GaussianMixture:
     """EM fit of a mixture to points (scikit-learn), the initial swarm GMM of section IV-B.
 
     With ``n_components=None`` the number of components in ``1..max_components`` (at most
     one per two points) minimises the Bayesian information criterion.
+
+    The fits run on one BLAS and one OpenMP thread: their arrays are a few thousand points
+    by 2, and on the 2-core machine the threads' start-up and spinning cost more than they
+    share out.  Measured (``scripts/em_threads.py``, session 32, the 30 start swarms of the
+    reproduction's comparison cells): the median fit took 1.7-2.1x longer with the two
+    threads as loaded (scenario1, 1000 robots: 0.207 against 0.099 s), and gave the same
+    mixtures to the bit.
     """
     from sklearn.mixture import GaussianMixture as SkGaussianMixture
 
@@ -321,13 +338,14 @@ def fit_gmm(points, n_components: int | None = None, *, max_components: int = 8,
     candidates = ([n_components] if n_components is not None
                   else range(1, max(1, min(max_components, len(x) // 2)) + 1))
     best, best_bic = None, np.inf
-    for k in candidates:
-        model = SkGaussianMixture(n_components=k, covariance_type="full", random_state=seed,
-                                  reg_covar=reg_covar, n_init=1)
-        model.fit(x)
-        bic = model.bic(x)
-        if bic < best_bic:
-            best, best_bic = model, bic
+    with _thread_pools().limit(limits=1):
+        for k in candidates:
+            model = SkGaussianMixture(n_components=k, covariance_type="full",
+                                      random_state=seed, reg_covar=reg_covar, n_init=1)
+            model.fit(x)
+            bic = model.bic(x)
+            if bic < best_bic:
+                best, best_bic = model, bic
     assert best is not None
     w = best.weights_ / best.weights_.sum()
     return GaussianMixture(w, best.means_, best.covariances_)

@@ -267,3 +267,27 @@ def test_from_dict_inverts_to_dict_and_checks_the_record():
     np.testing.assert_array_equal(back.covariances, gmm.covariances)
     with pytest.raises(ValueError, match="covariances"):
         GaussianMixture.from_dict({"weights": [1.0], "means": [[0.0, 0.0]]})
+
+
+def test_fit_gmm_fits_on_one_thread_and_restores_the_pools(monkeypatch):
+    """EM's fits run with one BLAS and one OpenMP thread (fit_gmm's docstring: the threads
+    cost more than they share out on these small arrays); the pools are as before after."""
+    import threadpoolctl
+    from sklearn.mixture import GaussianMixture as SkGaussianMixture
+
+    def threads():
+        return {(i["user_api"], i["filepath"]): i["num_threads"]
+                for i in threadpoolctl.threadpool_info()}
+
+    before, seen = threads(), []
+    fit = SkGaussianMixture.fit
+
+    def spy(self, x, y=None):
+        seen.append(set(threads().values()))
+        return fit(self, x, y)
+
+    monkeypatch.setattr(SkGaussianMixture, "fit", spy)
+    rng = np.random.default_rng(3)
+    fit_gmm(np.vstack([rng.normal(0, 1, (40, 2)), rng.normal(8, 1, (40, 2))]), seed=0)
+    assert seen and all(s == {1} for s in seen)
+    assert threads() == before
