@@ -324,11 +324,12 @@ def fit_gmm(points, n_components: int | None = None, *, max_components: int = 8,
     one per two points) minimises the Bayesian information criterion.
 
     The fits run on one BLAS and one OpenMP thread: their arrays are a few thousand points
-    by 2, and on the 2-core machine the threads' start-up and spinning cost more than they
-    share out.  Measured (``scripts/em_threads.py``, session 32, the 30 start swarms of the
-    reproduction's comparison cells): the median fit took 1.7-2.1x longer with the two
-    threads as loaded (scenario1, 1000 robots: 0.207 against 0.099 s), and gave the same
-    mixtures to the bit.
+    by 2, and on the 2-core machine two threads cost more than they share out.  Measured
+    (``scripts/em_threads.py``, session 32, the 30 start swarms of the reproduction's
+    comparison cells): the median fit took 1.7-2.1x longer with the two threads as loaded
+    (scenario1, 1000 robots: 0.207 against 0.099 s), and gave the same mixtures to the
+    bit; at 25 robots the k-means start took 5 ms a call with two threads (why was not
+    profiled further).
     """
     from sklearn.mixture import GaussianMixture as SkGaussianMixture
 
