@@ -5,11 +5,12 @@
 C-ROVER's first estimation (Alg. 3 line 2, ``GMMGuidance.start``) fits p_0 by EM with BIC
 over 1-8 components (``macro.estimation.initial_gmm``, scikit-learn's GaussianMixture,
 whose k-means start runs OpenMP threads and whose M-step calls BLAS and LAPACK on 2 x 2
-matrices).  It is counted in t_p.  This fits the start positions of every size and seed
-of the reproduction's comparison cells, in rounds that alternate the two settings, with
-the threads as loaded and with ``threadpoolctl`` limiting BLAS and OpenMP to one thread,
-and reports per cell the minimum and median seconds of each and whether the two fits are
-the same to the bit.  Run it alone on the machine: its times are the point.
+matrices).  It is counted in t_p.  Since session 32 ``gmm.fit_gmm`` limits BLAS and
+OpenMP to one thread for its fits.  This fits the start positions of every size and seed
+of the reproduction's comparison cells, in rounds that alternate the two settings, as
+``fit_gmm`` does (one thread) and with its limit lifted (the threads as loaded), and
+reports per cell the minimum and median seconds of each and whether the two fits are the
+same to the bit.  Run it alone on the machine: its times are the point.
 """
 
 from __future__ import annotations
@@ -17,16 +18,29 @@ from __future__ import annotations
 import argparse
 import time
 from contextlib import nullcontext
+from unittest import mock
 
 import numpy as np
 import threadpoolctl
 
+from crover_opt import gmm as gmm_module
 from crover_opt.macro.estimation import initial_gmm
 from crover_opt.macro.planner import MacroPlanner
 from crover_opt.reproduce.grid import COMPARISON_SCENARIOS, FULL
 from crover_opt.runspec import RunSpec
 
 SEEDS = (0, 1, 2)
+
+
+class _AsLoaded:
+    """Stands for ``fit_gmm``'s thread pools with a limit that leaves them as loaded."""
+
+    def limit(self, **_):
+        return nullcontext()
+
+
+def as_loaded():
+    return mock.patch.object(gmm_module, "_thread_pools", _AsLoaded)
 
 
 def same(a, b) -> bool:
@@ -50,8 +64,7 @@ def main(argv=None) -> int:
                                              swarm.robot.radius ** 2)
     pools = [(i["user_api"], i["num_threads"]) for i in threadpoolctl.threadpool_info()]
     print(f"threads as loaded: {pools}")
-    settings = {"as loaded": nullcontext,
-                "one thread": lambda: threadpoolctl.threadpool_limits(1)}
+    settings = {"as loaded": as_loaded, "one thread": nullcontext}
     times = {(key, name): [] for key in fits for name in settings}
     answers = {}
     for _ in range(args.rounds + 1):                        # the first round warms up
