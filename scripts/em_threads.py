@@ -25,11 +25,7 @@ import threadpoolctl
 
 from crover_opt import gmm as gmm_module
 from crover_opt.macro.estimation import initial_gmm
-from crover_opt.macro.planner import MacroPlanner
-from crover_opt.reproduce.grid import COMPARISON_SCENARIOS, FULL
-from crover_opt.runspec import RunSpec
-
-SEEDS = (0, 1, 2)
+from crover_opt.reproduce.grid import COMPARISON_SCENARIOS, FULL, Grid
 
 
 class _AsLoaded:
@@ -43,25 +39,21 @@ def as_loaded():
     return mock.patch.object(gmm_module, "_thread_pools", _AsLoaded)
 
 
-def same(a, b) -> bool:
-    return (a.n_components == b.n_components and np.array_equal(a.weights, b.weights)
-            and np.array_equal(a.means, b.means)
-            and np.array_equal(a.covariances, b.covariances))
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--scenarios", nargs="+", default=list(COMPARISON_SCENARIOS.values()))
     args = ap.parse_args(argv)
-    fits = {}
+    grid, fits, cells = Grid(FULL), {}, {}
     for scenario in args.scenarios:
         for n in FULL.sizes:
-            for seed in SEEDS:
-                loaded = RunSpec(scenario, robots=n, seed=seed).load_scenario()
-                swarm = MacroPlanner(loaded).swarm
-                fits[(scenario, n, seed)] = (loaded.start_positions, swarm.seed,
-                                             swarm.robot.radius ** 2)
+            cells[(scenario, n)] = []
+            for spec in grid.comparison_cell(scenario, "crover", n):   # the cell's seeds
+                loaded = spec.load_scenario()
+                swarm = loaded.swarm       # as GMMGuidance.start reads it (planner.swarm)
+                fits[spec.run_id] = (loaded.start_positions, swarm.seed,
+                                     swarm.robot.radius ** 2)
+                cells[(scenario, n)].append(spec.run_id)
     pools = [(i["user_api"], i["num_threads"]) for i in threadpoolctl.threadpool_info()]
     print(f"threads as loaded: {pools}")
     settings = {"as loaded": as_loaded, "one thread": nullcontext}
@@ -78,18 +70,17 @@ def main(argv=None) -> int:
     print("| scenario | N_r | as loaded: min / median (s) | one thread: min / median (s) "
           "| median ratio | fits the same |")
     print("|---|---|---|---|---|---|")
-    for scenario in args.scenarios:
-        for n in FULL.sizes:
-            cells = {}
-            for name in settings:
-                per = [np.asarray(times[((scenario, n, s), name)][1:]) for s in SEEDS]
-                cells[name] = (np.mean([p.min() for p in per]),
-                               np.mean([np.median(p) for p in per]))
-            identical = all(same(answers[((scenario, n, s), "as loaded")],
-                                 answers[((scenario, n, s), "one thread")]) for s in SEEDS)
-            a, b = cells["as loaded"], cells["one thread"]
-            print(f"| {scenario} | {n} | {a[0]:.3f} / {a[1]:.3f} | {b[0]:.3f} / {b[1]:.3f} "
-                  f"| {a[1] / b[1]:.2f} | {'yes' if identical else 'NO'} |")
+    for (scenario, n), run_ids in cells.items():
+        summary = {}
+        for name in settings:
+            per = [np.asarray(times[(run_id, name)][1:]) for run_id in run_ids]
+            summary[name] = (np.mean([p.min() for p in per]),
+                             np.mean([np.median(p) for p in per]))
+        identical = all(answers[(run_id, "as loaded")].to_dict()
+                        == answers[(run_id, "one thread")].to_dict() for run_id in run_ids)
+        a, b = summary["as loaded"], summary["one thread"]
+        print(f"| {scenario} | {n} | {a[0]:.3f} / {a[1]:.3f} | {b[0]:.3f} / {b[1]:.3f} "
+              f"| {a[1] / b[1]:.2f} | {'yes' if identical else 'NO'} |")
     return 0
 
 
