@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -40,6 +41,23 @@ initial_gmm(sc.start_positions, seed=sc.swarm.seed or 0, min_variance=sc.swarm.r
 t2 = time.perf_counter()
 print(json.dumps({"placement_s": t1 - t0, "em_s": t2 - t1}))
 """
+
+
+def _run_forwarding_interrupts(cmd: list[str], log, env: dict | None,
+                               cwd: Path | None) -> int:
+    """Run ``crover run`` and return its exit status; Ctrl-C (or SIGINT to this script) is
+    passed on to it once per signal, so that the first one stops the run and lets it write
+    its partial files (``sim/loop.py``), as a Ctrl-C of ``crover run`` itself does.
+
+    ``subprocess.run`` would SIGKILL the child on a KeyboardInterrupt and lose the run;
+    the child runs in its own session, so that a terminal's Ctrl-C reaches it once, from
+    here, and not twice (a second signal aborts the run before its files are written)."""
+    child = subprocess.Popen(cmd, stdout=log, env=env, cwd=cwd, start_new_session=True)
+    while True:
+        try:
+            return child.wait()
+        except KeyboardInterrupt:
+            child.send_signal(signal.SIGINT)
 
 
 def measure(scenario: str, robots: int, out: Path, macro_steps: int | None,
@@ -65,9 +83,9 @@ def measure(scenario: str, robots: int, out: Path, macro_steps: int | None,
             cmd += ["--max-time", str(max_time)]
         t0 = time.perf_counter()
         with open(out / f"n{robots}.log", "w") as log:   # the table alone on stdout
-            done = subprocess.run(cmd, check=False, stdout=log, env=env, cwd=cwd)
-        if done.returncode not in (0, 3):     # 3: finished, not every robot arrived
-            raise RuntimeError(f"crover run failed ({done.returncode}): {' '.join(cmd)}")
+            code = _run_forwarding_interrupts(cmd, log, env, cwd)
+        if code not in (0, 3):     # 3: finished, not every robot arrived (or interrupted)
+            raise RuntimeError(f"crover run failed ({code}): {' '.join(cmd)}")
         wall = time.perf_counter() - t0
         (folder / "wall.json").write_text(json.dumps({"wall_s": wall}))
     metrics = json.loads((folder / "metrics.json").read_text())
@@ -110,8 +128,12 @@ def main(argv=None) -> int:
     ap.add_argument("--max-time", type=float, default=None,
                     help="simulated seconds per run (default: the scenario's bound)")
     args = ap.parse_args(argv)
-    rows = [measure(args.scenario, n, args.out, args.max_macro_steps, args.max_wall_time,
-                    max_time=args.max_time) for n in args.robots]
+    rows = []
+    for n in args.robots:
+        rows.append(measure(args.scenario, n, args.out, args.max_macro_steps,
+                            args.max_wall_time, max_time=args.max_time))
+        if rows[-1]["metrics"]["stopped"] == "interrupted":   # measured so far; no more sizes
+            break
     print(f"{args.scenario}, one process per size (`scripts/scaling_parts.py`); the controller's"
           " parts are t_c per robot-step times `control_time_shares`.\n")
     print(table(rows))
