@@ -28,7 +28,6 @@ missing (the sweep's summaries are committed, the trajectories are not).
 from __future__ import annotations
 
 import csv
-import math
 import sys
 from pathlib import Path
 
@@ -107,22 +106,9 @@ def collect() -> list[dict]:
     return out
 
 
-def paired(diff: np.ndarray) -> dict:
-    """Mean, 95 % t interval, count of positive differences, sign and Wilcoxon p-values."""
-    from scipy import stats
-
-    n = diff.size
-    mean, sd = float(diff.mean()), float(diff.std(ddof=1)) if n > 1 else math.nan
-    half = float(stats.t.ppf(0.975, n - 1) * sd / math.sqrt(n)) if n > 1 else math.nan
-    positive = int((diff > 0).sum())
-    nonzero = int((diff != 0).sum())
-    sign_p = float(stats.binomtest(positive, nonzero, 0.5).pvalue) if nonzero else math.nan
-    wilcoxon_p = float(stats.wilcoxon(diff).pvalue) if nonzero else math.nan
-    return {"n": n, "mean": mean, "lo": mean - half, "hi": mean + half, "positive": positive,
-            "sign_p": sign_p, "wilcoxon_p": wilcoxon_p}
-
-
 def write(rows: list[dict]) -> None:
+    from crover_opt.reproduce.seeds import paired
+
     columns = [k for k in rows[0] if not k.endswith("_clearances")]
     suffix = _files()[2]
     with open(HERE / f"table{suffix}.csv", "w", newline="") as f:
