@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-__all__ = ["paired"]
+__all__ = ["paired", "paired_row", "p_text"]
 
 
 def paired(diff) -> dict:
@@ -36,3 +36,20 @@ def paired(diff) -> dict:
     wilcoxon_p = float(stats.wilcoxon(diff).pvalue) if nonzero else math.nan
     return {"n": n, "mean": mean, "lo": mean - half, "hi": mean + half, "positive": positive,
             "sign_p": sign_p, "wilcoxon_p": wilcoxon_p}
+
+
+def p_text(value: float) -> str:
+    """A p-value to two decimals, or "< 0.01"."""
+    return "< 0.01" if value < 0.005 else f"{value:.2f}"
+
+
+def paired_row(label: str, first, second, digits: int) -> str:
+    """One Markdown row comparing two settings over the same seeds: ``label``, each
+    setting's mean, the mean difference ``first - second`` with its 95 % t interval, the
+    seeds where ``first`` is larger, and the sign and Wilcoxon p-values (:func:`paired`)."""
+    first, second = np.asarray(first, dtype=float), np.asarray(second, dtype=float)
+    p = paired(first - second)
+    return (f"| {label} | {first.mean():.{digits}f} | {second.mean():.{digits}f} | "
+            f"{p['mean']:+.{digits}f} [{p['lo']:+.{digits}f}, {p['hi']:+.{digits}f}] | "
+            f"{p['positive']} of {p['n']} | {p_text(p['sign_p'])} | "
+            f"{p_text(p['wilcoxon_p'])} |")

@@ -107,7 +107,7 @@ def collect() -> list[dict]:
 
 
 def write(rows: list[dict]) -> None:
-    from crover_opt.reproduce.seeds import paired
+    from crover_opt.reproduce.seeds import paired_row
 
     columns = [k for k in rows[0] if not k.endswith("_clearances")]
     suffix = _files()[2]
@@ -135,13 +135,8 @@ def write(rows: list[dict]) -> None:
              "[95 % t interval] | seeds larger at 0.05 | sign test p | Wilcoxon p |",
              "|---|---|---|---|---|---|---|"]
     for label, key, digits in quantities:
-        lo = np.array([r[f"a0.05_{key}"] for r in rows])
-        hi = np.array([r[f"a0.3_{key}"] for r in rows])
-        p = paired(lo - hi)
-        lines.append(f"| {label} | {lo.mean():.{digits}f} | {hi.mean():.{digits}f} | "
-                     f"{p['mean']:+.{digits}f} [{p['lo']:+.{digits}f}, {p['hi']:+.{digits}f}]"
-                     f" | {p['positive']} of {p['n']} | {p['sign_p']:.2f} | "
-                     f"{p['wilcoxon_p']:.2f} |")
+        lines.append(paired_row(label, [r[f"a0.05_{key}"] for r in rows],
+                                [r[f"a0.3_{key}"] for r in rows], digits))
     ok = {a: sum(r[f"a{a:g}_success"] and not r[f"a{a:g}_contact"] for r in rows)
           for a in ALPHAS}
     bind = {a: (sum(r[f"a{a:g}_binding_steps"] for r in rows),

@@ -115,17 +115,12 @@ def collect() -> list[dict]:
     return out
 
 
-def _p(value: float) -> str:
-    """A p-value to two decimals, or "< 0.01"."""
-    return "< 0.01" if value < 0.005 else f"{value:.2f}"
-
-
 def _mean(rows, key: str) -> float:
     return float(np.mean([r[key] for r in rows]))
 
 
 def write(rows: list[dict]) -> None:
-    from crover_opt.reproduce.seeds import paired
+    from crover_opt.reproduce.seeds import paired_row
 
     columns = [c for c in rows[0] if not c.endswith("_clearances")]
     with open(HERE / "table.csv", "w", newline="") as f:
@@ -162,13 +157,8 @@ def write(rows: list[dict]) -> None:
     for label, name, digits in (("median per-robot min d_io (m)", "median_m", 3),
                                 ("lower quartile of per-robot min d_io (m)", "q1_m", 3),
                                 ("D (m)", "D_m", 2), ("t (min)", "t_min", 3)):
-        ten = np.array([r[f"k10_{name}"] for r in rows])
-        five = np.array([r[f"k5_{name}"] for r in rows])
-        p = paired(ten - five)
-        lines.append(f"| {label} | {ten.mean():.{digits}f} | {five.mean():.{digits}f} | "
-                     f"{p['mean']:+.{digits}f} [{p['lo']:+.{digits}f}, {p['hi']:+.{digits}f}]"
-                     f" | {p['positive']} of {p['n']} | {_p(p['sign_p'])} | "
-                     f"{_p(p['wilcoxon_p'])} |")
+        lines.append(paired_row(label, [r[f"k10_{name}"] for r in rows],
+                                [r[f"k5_{name}"] for r in rows], digits))
     pooled = {k: np.concatenate([r[f"{_key(k)}_clearances"] for r in rows]) for k in KAPPAS}
     lines += ["", "Robot-runs whose minimum clearance is below 0.05 / 0.1 / 0.2 m (pooled): "
               + "; ".join(f"kappa {k:g}: " + " / ".join(str(int((pooled[k] < d).sum()))

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from crover_opt.reproduce.seeds import paired
+from crover_opt.reproduce.seeds import p_text, paired, paired_row
 
 
 def test_mean_and_t_interval_match_the_closed_form():
@@ -60,3 +60,21 @@ def test_zero_differences_leave_the_sign_test_and_give_nan_when_all_zero():
     assert flat["mean"] == 0.0 and math.isnan(flat["sign_p"]) and math.isnan(flat["wilcoxon_p"])
     one = paired([0.4])
     assert one["mean"] == pytest.approx(0.4) and math.isnan(one["lo"]) and math.isnan(one["hi"])
+
+
+def test_p_text_rounds_and_floors():
+    assert p_text(0.0049) == "< 0.01"
+    assert p_text(0.005) == "0.01"
+    assert p_text(0.731) == "0.73"
+
+
+def test_paired_row_reports_the_means_and_the_paired_statistics():
+    first = [0.30, 0.12, 0.50, 0.41, 0.22]
+    second = [0.10, 0.15, 0.20, 0.40, 0.02]
+    cells = [c.strip() for c in paired_row("x (m)", first, second, 3).strip("|").split("|")]
+    ref = paired(np.subtract(first, second))
+    assert cells[0] == "x (m)"
+    assert cells[1] == f"{np.mean(first):.3f}" and cells[2] == f"{np.mean(second):.3f}"
+    assert cells[3] == f"{ref['mean']:+.3f} [{ref['lo']:+.3f}, {ref['hi']:+.3f}]"
+    assert cells[4] == "4 of 5"
+    assert cells[5] == p_text(ref["sign_p"]) and cells[6] == p_text(ref["wilcoxon_p"])
