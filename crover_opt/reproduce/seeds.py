@@ -8,11 +8,13 @@ differences with :func:`paired`.
 
 from __future__ import annotations
 
+import csv
 import math
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["paired", "paired_row", "p_text"]
+__all__ = ["paired", "paired_row", "p_text", "write_seed_table"]
 
 
 def paired(diff) -> dict:
@@ -53,3 +55,13 @@ def paired_row(label: str, first, second, digits: int) -> str:
             f"{p['mean']:+.{digits}f} [{p['lo']:+.{digits}f}, {p['hi']:+.{digits}f}] | "
             f"{p['positive']} of {p['n']} | {p_text(p['sign_p'])} | "
             f"{p_text(p['wilcoxon_p'])} |")
+
+
+def write_seed_table(path: Path, rows: list[dict]) -> None:
+    """A seed study's rows (one per seed) as CSV; per-robot arrays (keys ending in
+    ``_clearances``) are left out."""
+    columns = [c for c in rows[0] if not c.endswith("_clearances")]
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)

@@ -27,7 +27,6 @@ missing (the sweep's summaries are committed, the trajectories are not).
 
 from __future__ import annotations
 
-import csv
 import sys
 from pathlib import Path
 
@@ -107,14 +106,10 @@ def collect() -> list[dict]:
 
 
 def write(rows: list[dict]) -> None:
-    from crover_opt.reproduce.seeds import paired_row
+    from crover_opt.reproduce.seeds import paired_row, write_seed_table
 
-    columns = [k for k in rows[0] if not k.endswith("_clearances")]
     suffix = _files()[2]
-    with open(HERE / f"table{suffix}.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
+    write_seed_table(HERE / f"table{suffix}.csv", rows)
     commits = sorted({r[f"a{a:g}_commit"] for r in rows for a in ALPHAS})
     stale = sorted({f"{r['seed']} at alpha {a:g} ({r[f'a{a:g}_stale']})" for r in rows
                     for a in ALPHAS if r[f"a{a:g}_stale"]})

@@ -36,7 +36,6 @@ committed, the trajectories are not).
 
 from __future__ import annotations
 
-import csv
 import sys
 from pathlib import Path
 
@@ -120,13 +119,9 @@ def _mean(rows, key: str) -> float:
 
 
 def write(rows: list[dict]) -> None:
-    from crover_opt.reproduce.seeds import paired_row
+    from crover_opt.reproduce.seeds import paired_row, write_seed_table
 
-    columns = [c for c in rows[0] if not c.endswith("_clearances")]
-    with open(HERE / "table.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
+    write_seed_table(HERE / "table.csv", rows)
     commits = sorted({r[f"{_key(k)}_commit"] for r in rows for k in KAPPAS})
     stale = sorted({f"{r['seed']} at kappa {k:g} ({r[f'{_key(k)}_stale']})" for r in rows
                     for k in KAPPAS if r[f"{_key(k)}_stale"]})

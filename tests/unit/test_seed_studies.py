@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from crover_opt.reproduce.seeds import p_text, paired, paired_row
+from crover_opt.reproduce.seeds import p_text, paired, paired_row, write_seed_table
 
 
 def test_mean_and_t_interval_match_the_closed_form():
@@ -78,3 +78,14 @@ def test_paired_row_reports_the_means_and_the_paired_statistics():
     assert cells[3] == f"{ref['mean']:+.3f} [{ref['lo']:+.3f}, {ref['hi']:+.3f}]"
     assert cells[4] == "4 of 5"
     assert cells[5] == p_text(ref["sign_p"]) and cells[6] == p_text(ref["wilcoxon_p"])
+
+
+def test_seed_table_keeps_the_scalars_and_leaves_the_per_robot_arrays(tmp_path):
+    import csv
+
+    rows = [{"seed": "file", "k5_median_m": 0.16, "k5_clearances": np.zeros(3)},
+            {"seed": 3, "k5_median_m": 0.18, "k5_clearances": np.ones(3)}]
+    write_seed_table(tmp_path / "t.csv", rows)
+    with open(tmp_path / "t.csv", newline="") as f:
+        read = list(csv.DictReader(f))
+    assert read == [{"seed": "file", "k5_median_m": "0.16"}, {"seed": "3", "k5_median_m": "0.18"}]
