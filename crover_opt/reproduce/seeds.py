@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["paired", "paired_row", "p_text", "write_seed_table"]
+__all__ = ["paired", "paired_row", "p_text", "write_seed_table", "stale_sentence"]
 
 
 def paired(diff) -> dict:
@@ -65,3 +65,12 @@ def write_seed_table(path: Path, rows: list[dict]) -> None:
         writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
+
+
+def stale_sentence(stale: list[str]) -> str:
+    """The sentence a seed study's table gives on its runs' provenance: which runs are stale
+    (each named with why, from :func:`crover_opt.reproduce.provenance.staleness`), or that
+    none is."""
+    if stale:
+        return f"Stale runs (made by run code that differs from HEAD's): {'; '.join(stale)}."
+    return "Every run was made by the run code at HEAD (none stale)."

@@ -106,7 +106,7 @@ def collect() -> list[dict]:
 
 
 def write(rows: list[dict]) -> None:
-    from crover_opt.reproduce.seeds import paired_row, write_seed_table
+    from crover_opt.reproduce.seeds import paired_row, stale_sentence, write_seed_table
 
     suffix = _files()[2]
     write_seed_table(HERE / f"table{suffix}.csv", rows)
@@ -123,8 +123,7 @@ def write(rows: list[dict]) -> None:
              f"{', '.join(commits)}: the reproduction's three seeds (file, 1, 2) and "
              f"`{_files()[0]}`'s seeds from 3 on. Paired by seed (the same start positions at "
              "both alphas); difference = alpha 0.05 minus alpha 0.3. "
-             + (f"Stale runs (made by run code that differs from HEAD's): {'; '.join(stale)}."
-                if stale else "Every run was made by the run code at HEAD (none stale)."),
+             + stale_sentence(stale),
              "",
              "| quantity | alpha 0.05 (mean over seeds) | alpha 0.3 | mean difference "
              "[95 % t interval] | seeds larger at 0.05 | sign test p | Wilcoxon p |",

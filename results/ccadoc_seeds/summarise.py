@@ -13,7 +13,6 @@ same size.  Writes table.md here.
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -21,32 +20,36 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 
 
-def _row(folder: Path) -> dict | None:
+def _row(folder: Path, spec) -> dict | None:
+    """One finished run's outcome (None when the folder has no metrics.json)."""
     from crover_opt.reproduce.provenance import staleness
+    from crover_opt.reproduce.records import load_record
 
-    path = folder / "metrics.json"
-    if not path.exists():
+    record = load_record(folder, spec, stale_of=staleness)
+    if record is None:
         return None
-    m = json.loads(path.read_text())
-    return {"run": folder.name, "stopped": m["stopped"], "ok": bool(m["success"]),
-            "reached": 100 * m["reached_fraction"], "stale": staleness(m),
+    m = record.metrics
+    return {"run": folder.name, "stopped": m["stopped"], "ok": record.success,
+            "reached": 100 * m["reached_fraction"], "stale": record.stale,
             "min_dio": m["min_dio_m"], "min_dij": m["min_dij_m"], "D": m["D_mean_m"],
             "t_min": m["t_s"] / 60, "commit": m["git_commit"][:7]}
 
 
 def main() -> int:
     from crover_opt.reproduce.grid import FULL, Grid
+    from crover_opt.reproduce.seeds import stale_sentence
     from crover_opt.sweep import load_sweep
 
     grid = Grid(FULL)
-    ccadoc = [ROOT / "results" / "sweep" / "runs" / s.run_id
+    reproduction = ROOT / "results" / "sweep" / "runs"
+    ccadoc = [(reproduction / s.run_id, s)
               for s in grid.comparison_cell("scenario2", "cc-adoc", 1000)]
-    ccadoc += [HERE / "sweep" / "runs" / s.run_id
+    ccadoc += [(HERE / "sweep" / "runs" / s.run_id, s)
                for s in load_sweep(HERE / "ccadoc_seeds.toml").runs]
-    crover = [ROOT / "results" / "sweep" / "runs" / s.run_id
+    crover = [(reproduction / s.run_id, s)
               for s in grid.comparison_cell("scenario2", "crover", 1000)]
-    rows = {name: [r for r in map(_row, folders) if r is not None]
-            for name, folders in (("cc-adoc", ccadoc), ("crover", crover))}
+    rows = {name: [r for r in (_row(folder, spec) for folder, spec in runs) if r is not None]
+            for name, runs in (("cc-adoc", ccadoc), ("crover", crover))}
     if not rows["cc-adoc"]:
         print("no finished CC-ADOC run on disk", file=sys.stderr)
         return 1
@@ -58,8 +61,7 @@ def main() -> int:
              f"{', '.join(commits)}: the reproduction's run (the scenario file's seed) and "
              "`ccadoc_seeds.toml`'s seeds 1-10; below them the reproduction's C-ROVER cell. "
              "The paper's CC-ADOC fails this cell (Table III: NaN). "
-             + (f"Stale runs (made by run code that differs from HEAD's): {'; '.join(stale)}."
-                if stale else "Every run was made by the run code at HEAD (none stale)."),
+             + stale_sentence(stale),
              "",
              f"CC-ADOC arrived without contact in {sum(r['ok'] for r in done)} of "
              f"{len(done)} runs.", "",

@@ -97,7 +97,7 @@ def collect() -> list[dict]:
             clearance = record.per_robot("min_dio_per_robot_m")
             clearance = clearance[np.isfinite(clearance)]
             key = _key(k)
-            row.update({f"{key}_ok": bool(record.success and not record.contact),
+            row.update({f"{key}_ok": record.success,   # arrived, and without contact
                         f"{key}_reached_pct": 100 * m["reached_fraction"],
                         f"{key}_stopped": m["stopped"],
                         f"{key}_t_min": m["t_s"] / 60,
@@ -119,7 +119,7 @@ def _mean(rows, key: str) -> float:
 
 
 def write(rows: list[dict]) -> None:
-    from crover_opt.reproduce.seeds import paired_row, write_seed_table
+    from crover_opt.reproduce.seeds import paired_row, stale_sentence, write_seed_table
 
     write_seed_table(HERE / "table.csv", rows)
     commits = sorted({r[f"{_key(k)}_commit"] for r in rows for k in KAPPAS})
@@ -133,8 +133,7 @@ def write(rows: list[dict]) -> None:
              "`kappa0_seeds.toml` (kappa 0: `--method kappa0`, round GCs). Each seed is one "
              "set of start positions, run at every kappa. D is the mean path until each "
              "robot first enters the target (a robot that never does counts its whole path). "
-             + (f"Stale runs (made by run code that differs from HEAD's): {'; '.join(stale)}."
-                if stale else "Every run was made by the run code at HEAD (none stale)."),
+             + stale_sentence(stale),
              "",
              "| kappa | arrived without contact | robots in the target at the end (%, mean) "
              "| t (min, mean) | median per-robot min d_io (m, mean over seeds) | D (m) |",

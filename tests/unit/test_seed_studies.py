@@ -7,7 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from crover_opt.reproduce.seeds import p_text, paired, paired_row, write_seed_table
+from crover_opt.reproduce.seeds import (
+    p_text,
+    paired,
+    paired_row,
+    stale_sentence,
+    write_seed_table,
+)
 
 
 def test_mean_and_t_interval_match_the_closed_form():
@@ -89,3 +95,10 @@ def test_seed_table_keeps_the_scalars_and_leaves_the_per_robot_arrays(tmp_path):
     with open(tmp_path / "t.csv", newline="") as f:
         read = list(csv.DictReader(f))
     assert read == [{"seed": "file", "k5_median_m": "0.16"}, {"seed": "3", "k5_median_m": "0.18"}]
+
+
+def test_stale_sentence_names_each_stale_run_or_says_none():
+    assert stale_sentence([]) == "Every run was made by the run code at HEAD (none stale)."
+    text = stale_sentence(["3 at kappa 5 (made at abc1234)", "4 at kappa 10 (unknown commit)"])
+    assert text == ("Stale runs (made by run code that differs from HEAD's): 3 at kappa 5 "
+                    "(made at abc1234); 4 at kappa 10 (unknown commit).")
