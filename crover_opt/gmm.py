@@ -9,10 +9,11 @@ the component weights.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
 
 import numpy as np
 from scipy.optimize import linprog
+
+from .threads import one_thread
 
 __all__ = [
     "GaussianMixture",
@@ -307,15 +308,6 @@ def interpolate_mixtures(p: GaussianMixture, q: GaussianMixture, t: float,
     return GaussianMixture(weights / weights.sum(), np.array(means), np.array(covs))
 
 
-@cache
-def _thread_pools():
-    """The BLAS and OpenMP pools loaded once scikit-learn's mixture is (found once)."""
-    import sklearn.mixture  # noqa: F401  (its OpenMP runtime too, loaded before the listing)
-    import threadpoolctl
-
-    return threadpoolctl.ThreadpoolController()
-
-
 def fit_gmm(points, n_components: int | None = None, *, max_components: int = 8,
             seed: int = 0, reg_covar: float = 1e-6) -> GaussianMixture:
     """EM fit of a mixture to points (scikit-learn), the initial swarm GMM of section IV-B.
@@ -339,7 +331,7 @@ def fit_gmm(points, n_components: int | None = None, *, max_components: int = 8,
     candidates = ([n_components] if n_components is not None
                   else range(1, max(1, min(max_components, len(x) // 2)) + 1))
     best, best_bic = None, np.inf
-    with _thread_pools().limit(limits=1):
+    with one_thread():
         for k in candidates:
             model = SkGaussianMixture(n_components=k, covariance_type="full",
                                       random_state=seed, reg_covar=reg_covar, n_init=1)

@@ -28,15 +28,9 @@ from crover_opt.macro.estimation import initial_gmm
 from crover_opt.reproduce.grid import COMPARISON_SCENARIOS, FULL, Grid
 
 
-class _AsLoaded:
-    """Stands for ``fit_gmm``'s thread pools with a limit that leaves them as loaded."""
-
-    def limit(self, **_):
-        return nullcontext()
-
-
 def as_loaded():
-    return mock.patch.object(gmm_module, "_thread_pools", _AsLoaded)
+    """``fit_gmm``'s one-thread limit lifted: the pools as loaded."""
+    return mock.patch.object(gmm_module, "one_thread", nullcontext)
 
 
 def main(argv=None) -> int:

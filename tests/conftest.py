@@ -23,6 +23,14 @@ os.environ.setdefault("CROVER_CODEGEN", "0")
 _BENCHMARKS = Path(__file__).parent / "benchmarks"
 
 
+def pool_threads() -> dict:
+    """Every loaded BLAS and OpenMP pool's thread count, keyed by (user_api, library file)."""
+    import threadpoolctl
+
+    return {(i["user_api"], i["filepath"]): i["num_threads"]
+            for i in threadpoolctl.threadpool_info()}
+
+
 def pytest_ignore_collect(collection_path, config):
     """Plain ``pytest`` skips the benchmarks (slow, and meaningless on a busy machine);
     they run when named (``pytest tests/benchmarks``, ``make bench``)."""

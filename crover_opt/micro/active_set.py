@@ -29,24 +29,16 @@ from __future__ import annotations
 
 import math
 from contextlib import contextmanager
-from functools import cache
 
 import numba
 import numpy as np
-import threadpoolctl
+
+from ..threads import one_thread
 
 __all__ = ["OPTIMAL", "INFEASIBLE", "ITERATION_LIMIT", "solve_qps", "admm_qps",
            "serial_blas"]
 
 OPTIMAL, INFEASIBLE, ITERATION_LIMIT = 0, 1, 2
-
-
-@cache
-def _blas_pools() -> threadpoolctl.ThreadpoolController:
-    """The BLAS libraries loaded (numpy's and scipy's OpenBLAS), found once."""
-    import scipy.linalg  # noqa: F401  (its BLAS too, loaded before the pools are listed)
-
-    return threadpoolctl.ThreadpoolController()
 
 
 @contextmanager
@@ -56,7 +48,7 @@ def serial_blas():
     Measured on the 2-core machine: a ``(1000, 32) @ (32, 32)`` product right after a
     compiled parallel loop takes 24 ms with OpenBLAS's two threads and 0.3 ms with one.
     """
-    with _blas_pools().limit(limits=1, user_api="blas"):
+    with one_thread("blas"):
         yield
 
 

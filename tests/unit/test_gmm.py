@@ -272,22 +272,19 @@ def test_from_dict_inverts_to_dict_and_checks_the_record():
 def test_fit_gmm_fits_on_one_thread_and_restores_the_pools(monkeypatch):
     """EM's fits run with one BLAS and one OpenMP thread (fit_gmm's docstring: the threads
     cost more than they share out on these small arrays); the pools are as before after."""
-    import threadpoolctl
     from sklearn.mixture import GaussianMixture as SkGaussianMixture
 
-    def threads():
-        return {(i["user_api"], i["filepath"]): i["num_threads"]
-                for i in threadpoolctl.threadpool_info()}
+    from tests.conftest import pool_threads
 
-    before, seen = threads(), []
+    before, seen = pool_threads(), []
     fit = SkGaussianMixture.fit
 
     def spy(self, x, y=None):
-        seen.append(set(threads().values()))
+        seen.append(set(pool_threads().values()))
         return fit(self, x, y)
 
     monkeypatch.setattr(SkGaussianMixture, "fit", spy)
     rng = np.random.default_rng(3)
     fit_gmm(np.vstack([rng.normal(0, 1, (40, 2)), rng.normal(8, 1, (40, 2))]), seed=0)
     assert seen and all(s == {1} for s in seen)
-    assert threads() == before
+    assert pool_threads() == before
