@@ -109,6 +109,12 @@ def _add_scenario_flags(p: argparse.ArgumentParser) -> None:
                         "GCs (default: the scenario's planner.kappa, else 5)")
 
 
+def _show_progress(args) -> bool:
+    """A progress bar on stderr: with --progress, or when stderr is a terminal; never with
+    --quiet."""
+    return not args.quiet and (args.progress or sys.stderr.isatty())
+
+
 def _add_progress_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--progress", action="store_true",
@@ -335,7 +341,7 @@ def _cmd_run(args, argv) -> int:
     _check_out_dir(args.out, args.force)
     out = args.out or _default_out(scenario)
     run = execute(spec, out, scenario=scenario, command=["crover", *argv],
-                  progress=not args.quiet and sys.stderr.isatty() or args.progress)
+                  progress=_show_progress(args))
     paths = run.files
     m = run.metrics
     dij = "n/a" if m["min_dij_m"] is None else f"{m['min_dij_m']:.3f} m"
@@ -438,7 +444,7 @@ def _cmd_reproduce(args) -> int:
         (f" --out {args.out}" if str(args.out) != "results" else "")
     written = reproduce(args.out, profile, command=command, run_missing=not args.tables_only,
                         only=only, max_robots=args.max_robots, rerun_stale=args.rerun_stale,
-                        progress=not args.quiet and sys.stderr.isatty() or args.progress)
+                        progress=_show_progress(args))
     claims = written["claims"]
     held = sum(c.verdict == "holds" for c in claims)
     print(f"reproduce ({profile.name}): tables and figures in {args.out}/; {held} of "
@@ -459,7 +465,7 @@ def _cmd_sweep(args) -> int:
     if args.scheduler:
         check_scheduler(args.scheduler, timeout=_SCHEDULER_TIMEOUT_S)
     rows = run_sweep(sweep, out, scheduler=args.scheduler,
-                     progress=not args.quiet and sys.stderr.isatty() or args.progress)
+                     progress=_show_progress(args))
     failed = [r for r in rows if r["status"] != "done"]
     ok = sum(1 for r in rows if r["status"] == "done" and r.get("success"))
     print(f"sweep {sweep.name}: {len(rows)} runs, {ok} succeeded, "
@@ -475,7 +481,7 @@ def _cmd_animate(args) -> int:
 
     out = animate_run(args.run_dir, args.out, fps=args.fps, max_frames=args.max_frames,
                       speed=args.speed,
-                      progress=not args.quiet and sys.stderr.isatty() or args.progress)
+                      progress=_show_progress(args))
     print(f"animation: {out}")
     return EXIT_OK
 

@@ -65,6 +65,12 @@ PAPER_GRID_CELLS = 320
 FOOTPRINTS_PER_SPACING = 4.0
 # More grid cells than this make the macroscopic MPC very slow: refused.
 MAX_GRID_CELLS = 20_000
+# Seeds go to numpy's and scikit-learn's generators, which take them below 2^32.
+MAX_SEED = 2**32 - 1
+# The shortest control period (s) and the longest DMPC horizon (steps) a scenario may ask
+# for: below and above them a macro step is millions of solves.
+MIN_DT = 1e-3
+MAX_CONTROL_HORIZON = 500
 _REQUIRED = object()
 
 
@@ -344,6 +350,8 @@ def _resolve_scenario(source: str | os.PathLike | None) -> Path:
         source = DEFAULT_SCENARIO
     path = Path(source)
     if path.suffix == ".toml" or path.exists() or os.sep in str(source):
+        if path.is_dir():
+            raise ScenarioError(str(source), "scenario", "is a folder, not a scenario file")
         if not path.is_file():
             raise ScenarioError(str(source), "scenario", "no such file")
         return path
@@ -361,6 +369,9 @@ def _read_toml(path: Path) -> dict:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(str(path), "toml", f"invalid TOML syntax: {exc}") from exc
+    except UnicodeDecodeError as exc:    # TOML is UTF-8 text
+        raise ScenarioError(str(path), "toml", f"not UTF-8 text (byte {exc.start}: "
+                            f"{exc.object[exc.start:exc.start + 1]!r})") from exc
     except OSError as exc:
         raise ScenarioError(str(path), "file", f"cannot be read: {exc.strerror}") from exc
 
@@ -393,7 +404,14 @@ def _parse_robot(data: Mapping, reader: _Reader, prefix: str, default_name: str,
     for key, value in data.items():
         if key in _ROBOT_KEYS:
             continue
-        params[key] = reader.check_number(value, f"{prefix}{key}")
+        # Every model parameter is a positive physical quantity (a bound, a length, a
+        # mass); substeps counts the integration steps of one move.
+        if key == "substeps":
+            params[key] = reader.check_number(value, f"{prefix}{key}", integer=True,
+                                              minimum=1)
+        else:
+            params[key] = reader.check_number(value, f"{prefix}{key}", minimum=0.0,
+                                              strict_minimum=True)
     return RobotSpec(name=reader.string(data, "name", prefix, default_name), model=model,
                      radius=radius, v_max=v_max,
                      description=reader.string(data, "description", prefix, ""),
@@ -686,6 +704,10 @@ def load_scenario(source: str | os.PathLike | Mapping[str, Any] | None = None, *
     reader.reject_unknown(data, _TOP_KEYS, "")
 
     name = reader.string(data, "name", "", where.stem if path is not None else "scenario")
+    if not name.strip() or name in (".", "..") or any(c in name for c in "/\\\0"):
+        # The name becomes a folder's (results/runs/<name>-n<N>-<time>/).
+        raise reader.fail("name", f"must be a plain name, without path separators, got "
+                          f"{name!r}")
     description = reader.string(data, "description", "", "")
 
     # Workspace.
@@ -744,9 +766,12 @@ def load_scenario(source: str | os.PathLike | Mapping[str, Any] | None = None, *
         raise reader.fail("swarm.robot", f"must be a robot name or an inline table, got "
                           f"{_short(robot_value)}")
 
-    seed_value = reader.number(swarm_t, "seed", "swarm.", 0, integer=True, minimum=0)
+    # EM's and the samplers' generators take seeds below 2^32 (numpy's legacy seeding).
+    seed_value = reader.number(swarm_t, "seed", "swarm.", 0, integer=True, minimum=0,
+                               maximum=MAX_SEED)
     if seed is not None:
-        seed_value = reader.check_number(seed, "swarm.seed (--seed)", integer=True, minimum=0)
+        seed_value = reader.check_number(seed, "swarm.seed (--seed)", integer=True, minimum=0,
+                                         maximum=MAX_SEED)
     max_time = reader.number(swarm_t, "max_time", "swarm.", 600.0, minimum=0.0,
                              strict_minimum=True)
 
@@ -818,10 +843,9 @@ def load_scenario(source: str | os.PathLike | Mapping[str, Any] | None = None, *
     known_controller = {f.name for f in ControllerConfig.__dataclass_fields__.values()}
     reader.reject_unknown(controller_t, known_controller, "controller.")
     controller = ControllerConfig(
-        dt=reader.number(controller_t, "dt", "controller.", 0.1, minimum=0.0,
-                         strict_minimum=True),
+        dt=reader.number(controller_t, "dt", "controller.", 0.1, minimum=MIN_DT),
         horizon=reader.number(controller_t, "horizon", "controller.", 16, integer=True,
-                              minimum=1),
+                              minimum=1, maximum=MAX_CONTROL_HORIZON),
         position_noise=reader.number(controller_t, "position_noise", "controller.", 0.0,
                                      minimum=0.0),
         dmpc=reader.string(controller_t, "dmpc", "controller.", "fast"),
@@ -850,6 +874,11 @@ def load_scenario(source: str | os.PathLike | Mapping[str, Any] | None = None, *
     else:
         start = positions.copy()
     start.setflags(write=False)
+    if np.all(target.mahalanobis(start).min(axis=1) <= reach):
+        # The run would end at its first step with nothing done.
+        raise reader.fail("swarm.target.reach_mahalanobis",
+                          f"every start position is already in the target area (within "
+                          f"{reach:g} Mahalanobis units of a target component)")
 
     return Scenario(name=name, description=description, path=path, workspace=workspace,
                     obstacles=obstacles_t, swarm=swarm, planner=planner,
@@ -988,6 +1017,8 @@ def _validate_planner(p: PlannerConfig, reader: _Reader, flags: set[str]) -> Non
             raise reader.fail(label, f"must be {rule}, got {getattr(p, name)!r}")
 
     check("alpha", 0.0 < p.alpha <= 1.0, "in (0, 1]")
+    # Phi^-1(1 - alpha) of eq. (7) is infinite when 1 - alpha rounds to 1.
+    check("alpha", 1.0 - p.alpha < 1.0, "large enough that 1 - alpha < 1 in floating point")
     check("horizon", p.horizon >= 1, ">= 1")
     check("lambda_stage", p.lambda_stage > 0, "> 0")
     check("lambda_terminal", p.lambda_terminal > 0, "> 0")

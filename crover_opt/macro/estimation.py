@@ -45,7 +45,10 @@ def initial_gmm(positions, *, max_components: int = 8, seed: int = 0,
     m^2); with the floor r^2 every size from 25 to 1000 gets 2 (narrow_passages: 1 at 25-50
     robots, 3 at 250-1000, where its three start clusters become resolvable).
     """
-    return fit_gmm(positions, max_components=max_components, seed=seed,
+    x = np.atleast_2d(np.asarray(positions, dtype=float))
+    if len(x) == 1:     # one robot: EM has nothing to fit; the floor's disc around it
+        return GaussianMixture(np.ones(1), x.copy(), float(min_variance) * np.eye(2)[None])
+    return fit_gmm(x, max_components=max_components, seed=seed,
                    reg_covar=float(min_variance))
 
 

@@ -581,3 +581,11 @@ def test_warm_start_continues_the_previous_plan():
         if len(planner.gcs.removed):
             removed = (planned.means[:, None, :] == planner.gcs.removed[None]).all(axis=2)
             assert not removed.any()
+
+
+def test_initial_gmm_of_one_robot_is_its_floor_disc():
+    """EM needs two points; a swarm of one is the floor's disc around its robot."""
+    g = initial_gmm(np.array([[3.0, 4.0]]), min_variance=0.0144)
+    np.testing.assert_array_equal(g.weights, [1.0])
+    np.testing.assert_array_equal(g.means, [[3.0, 4.0]])
+    np.testing.assert_allclose(g.covariances, [0.0144 * np.eye(2)])

@@ -32,3 +32,14 @@ def test_bar_is_not_redrawn_faster_than_its_interval(capsys, monkeypatch):
     bar.show(3, tally, 2.0)                                  # a robot arrived: redrawn
     assert "macro step 19," in capsys.readouterr().err
     bar.close()
+
+
+def test_quiet_wins_over_progress():
+    """`--quiet` hides the bar even with `--progress` (and `--progress` shows it off a
+    terminal)."""
+    from argparse import Namespace
+
+    from crover_opt.cli import _show_progress
+
+    assert not _show_progress(Namespace(quiet=True, progress=True))
+    assert _show_progress(Namespace(quiet=False, progress=True))

@@ -114,6 +114,26 @@ INVALID = {
                             "shorter than one controller step"),
     "more robots than space": (edited(swarm__robots=200_000), "swarm.robots",
                                "of free space"),
+    # numpy's and scikit-learn's generators take seeds below 2^32
+    "seed beyond 2^32": (edited(swarm__seed=2**32), "swarm.seed", "<= 4294967295"),
+    "negative turn rate": (edited(swarm__robot={"model": "differential_drive", "radius": 0.2,
+                                                "omega_max": -3.0}),
+                           "swarm.robot.omega_max", "> 0"),
+    "zero acceleration": (edited(swarm__robot={"model": "differential_drive", "radius": 0.2,
+                                               "a_max": 0.0}), "swarm.robot.a_max", "> 0"),
+    "zero wheelbase": (edited(swarm__robot={"model": "ackermann", "radius": 0.2,
+                                            "wheelbase": 0.0}), "swarm.robot.wheelbase", "> 0"),
+    "fractional substeps": (edited(swarm__robot={"model": "differential_drive", "radius": 0.2,
+                                                 "substeps": 0.5}),
+                            "swarm.robot.substeps", "integer"),
+    "control period too short": (edited(controller={"dt": 1e-9}), "controller.dt", ">= 0.001"),
+    "control horizon too long": (edited(controller={"horizon": 10**6}), "controller.horizon",
+                                 "<= 500"),
+    "alpha below rounding": (edited(planner__alpha=1e-17), "planner.alpha", "1 - alpha < 1"),
+    "name with a path": (edited(name="../../escaped"), "name", "without path separators"),
+    "start already in the target": (edited(swarm__target__reach_mahalanobis=1e6),
+                                    "swarm.target.reach_mahalanobis",
+                                    "already in the target area"),
 }
 
 
@@ -140,6 +160,19 @@ def test_toml_syntax_error(write_scenario, capsys):
     assert "\n" not in err
 
 
+def test_non_utf8_file(write_scenario, tmp_path, capsys):
+    path = tmp_path / "latin1.toml"
+    path.write_bytes('name = "caf\u00e9"\n'.encode("latin-1"))
+    assert main(["run", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {path}: toml: not UTF-8 text") and "\n" not in err
+
+
+def test_folder_given_as_scenario(tmp_path, capsys):
+    assert main(["run", str(tmp_path)]) == 2
+    assert "is a folder, not a scenario file" in capsys.readouterr().err
+
+
 def test_missing_file_and_unknown_name(capsys):
     assert main(["run", "/nonexistent/dir/x.toml"]) == 2
     assert "no such file" in capsys.readouterr().err
@@ -155,6 +188,11 @@ def test_flag_overrides_are_validated(flags, field, write_scenario, capsys):
     path = write_scenario(base_scenario())
     assert main(["run", str(path), *flags]) == 2
     assert f": {field}: " in capsys.readouterr().err
+
+
+def test_seed_flag_beyond_2_32(capsys):
+    assert main(["run", "--seed", str(2**32)]) == 2
+    assert ": swarm.seed (--seed): must be <= 4294967295" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("flags", [["--robots", "0"], ["--robots", "x"], ["--seed", "-1"],
