@@ -30,7 +30,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Guidance", "GuidedStep", "polyline_points"]
+__all__ = ["Guidance", "GuidedStep", "polyline_points", "gaussian_record", "plan_estimate",
+           "complete_plan_record"]
 
 
 @dataclass
@@ -83,3 +84,31 @@ def polyline_points(corners: np.ndarray, length: float, n_steps: int) -> np.ndar
     cum = np.concatenate([[0.0], np.cumsum(seg)])
     s = np.linspace(0.0, length, n_steps + 1)
     return np.c_[np.interp(s, cum, corners[:, 0]), np.interp(s, cum, corners[:, 1])]
+
+
+def gaussian_record(points) -> dict:
+    """Points as a one-component mixture in plan.json's format: their mean and covariance
+    (plus 1e-6 m^2 on the diagonal, so that one point or a line of them is a mixture)."""
+    p = np.asarray(points, dtype=float)
+    cov = np.cov(p.T) if len(p) > 1 else np.zeros((2, 2))
+    cov = cov + 1e-6 * np.eye(2)
+    return {"weights": [1.0], "means": [p.mean(axis=0).tolist()], "covariances": [cov.tolist()]}
+
+
+def plan_estimate(step: dict) -> dict:
+    """A plan.json step's estimated swarm GMM (``estimated``; records made before it had
+    that name call it ``state``)."""
+    return step["estimated"] if "estimated" in step else step["state"]
+
+
+def complete_plan_record(step: GuidedStep, macro_step: int) -> dict:
+    """The step's plan.json entry with every key INTERFACE.md section 4 names, for every
+    method: a planner without a swarm GMM of its own (FC, PC, Tube) gets the robots'
+    positions at the step's start as its ``estimated`` one-component mixture
+    (:func:`gaussian_record`), the waypoints it sends them to at the step's end as its
+    ``planned`` one, and 0 ``binding_cvar_rows`` (it has no CVaR rows)."""
+    record = {"macro_step": macro_step, **(step.record or {})}
+    record.setdefault("estimated", gaussian_record(step.waypoints[0]))
+    record.setdefault("planned", gaussian_record(step.waypoints[-1]))
+    record.setdefault("binding_cvar_rows", 0)
+    return record

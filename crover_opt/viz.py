@@ -19,6 +19,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Ellipse, Patch
 from matplotlib.patches import Polygon as PolygonPatch
 
+from .guidance import plan_estimate
+
 __all__ = ["save_figure", "draw_obstacles", "draw_gmm", "draw_scenario", "plot_scenarios",
            "plot_macro_rollout", "draw_run", "plot_run", "new_figure", "stop_phrase",
            "run_summary"]
@@ -63,9 +65,10 @@ def draw_obstacles(ax, obstacles, *, show_pieces: bool = False) -> None:
 
 
 def draw_gmm(ax, gmm, *, color: str = "tab:blue", n_std: float = 2.0, alpha: float = 0.25,
-             min_weight: float = 1e-3, fill: bool = True) -> None:
+             min_weight: float = 1e-3, fill: bool = True, zorder: float = 1) -> None:
     """Ellipses at ``n_std`` standard deviations, opacity growing with the weight
-    (``fill`` False: outlines only, e.g. for a whole GC set)."""
+    (``fill`` False: outlines only, e.g. for a whole GC set), drawn at ``zorder`` (1:
+    under the paths and markers)."""
     wmax = float(np.max(gmm.weights))
     for w, mean, cov in zip(gmm.weights, gmm.means, gmm.covariances, strict=True):
         if w < min_weight:
@@ -76,7 +79,7 @@ def draw_gmm(ax, gmm, *, color: str = "tab:blue", n_std: float = 2.0, alpha: flo
         ax.add_patch(Ellipse(mean, width, height, angle=angle,
                              facecolor=color if fill else "none", edgecolor=color,
                              linewidth=1.0 if fill else 0.5,
-                             alpha=alpha * (0.3 + 0.7 * w / wmax), zorder=1))
+                             alpha=alpha * (0.3 + 0.7 * w / wmax), zorder=zorder))
 
 
 def draw_scenario(ax, scenario, *, show_start: bool = True) -> None:
@@ -204,7 +207,9 @@ def draw_run(ax, scenario, positions, plans, *, metrics=None, snapshots: int = 4
     picks = snapshot_picks(plans, snapshots)
     for i, k in enumerate(picks):
         color = cmap(i / max(1, len(picks) - 1))
-        draw_gmm(ax, _gmm_from_record(plans[k]["state"]), color=color, n_std=1.0, alpha=0.3)
+        # Over the paths and markers: a large swarm's markers would hide them.
+        draw_gmm(ax, _gmm_from_record(plan_estimate(plans[k])), color=color, n_std=1.0,
+                 alpha=0.3, zorder=4)
         t = plan_time(plans[k])
         when = f"{t:.0f} s" if t is not None else f"macro step {plans[k].get('macro_step', k)}"
         handles.append(Patch(facecolor=color, alpha=0.5, label=f"swarm GMM at {when} (1 sd)"))

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from crover_opt.gmm import GaussianMixture
+from crover_opt.guidance import plan_estimate
 from crover_opt.macro.guidance import first_transport
 from crover_opt.macro.planner import MacroPlanner
 from crover_opt.reproduce.grid import FULL, Grid
@@ -64,7 +65,7 @@ def main(argv=None) -> None:
             for step in steps:
                 if not step.get("binding_cvar_rows"):
                     continue
-                state = GaussianMixture.from_dict(step["state"])
+                state = GaussianMixture.from_dict(plan_estimate(step))
                 near, binding = {}, {}
                 for a, planner in planners.items():
                     problem, result = planner.plan(state, warm=False)

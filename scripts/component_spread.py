@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from crover_opt.guidance import plan_estimate
 from crover_opt.macro.discretization import gc_set_for_scenario
 from crover_opt.reproduce.grid import FULL, Grid
 from crover_opt.reproduce.records import plan_steps
@@ -58,7 +59,7 @@ def main(argv=None) -> None:
         for n in SIZES:
             folders = [args.runs / s.run_id for s in grid.comparison_cell(scenario, "crover", n)]
             runs = [plan_steps(f) for f in folders]
-            states = [s["state"] for steps in runs for s in steps]
+            states = [plan_estimate(s) for steps in runs for s in steps]
             k = np.array([len(s["weights"]) for s in states])
             spread = np.mean([rms_spread(s) for s in states])
             origin = np.zeros(3)
@@ -66,7 +67,7 @@ def main(argv=None) -> None:
                                                              strict=True)]
             for prev, cur in pairs:
                 planned = np.asarray(prev["planned"]["means"])
-                for mean in np.asarray(cur["state"]["means"]):
+                for mean in np.asarray(plan_estimate(cur)["means"]):
                     if np.linalg.norm(planned - mean, axis=1).min() < 1e-6:
                         origin[0] += 1
                     elif np.linalg.norm(gc_means - mean, axis=1).min() < 1e-6:
@@ -75,7 +76,7 @@ def main(argv=None) -> None:
                         origin[2] += 1
             origin /= max(len(pairs), 1)
             planned_k = np.mean([len(s["planned"]["weights"]) for steps in runs for s in steps])
-            counts = [[len(s["state"]["weights"]) for s in steps] for steps in runs]
+            counts = [[len(plan_estimate(s)["weights"]) for s in steps] for steps in runs]
             longest = max(map(len, counts), default=0)
             per_step.append(f"{scenario}, {n} robots: " + " ".join(
                 f"{np.mean([c[i] for c in counts if i < len(c)]):.1f}" for i in range(longest)))

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from crover_opt.gmm import GaussianMixture
+from crover_opt.guidance import plan_estimate
 from crover_opt.macro.planner import MacroPlanner
 from crover_opt.scenario import load_scenario
 from crover_opt.sim.record import plan_steps, read_trajectories
@@ -56,7 +57,7 @@ def study(run: Path, robots: int, draws: int, seed: int = 0) -> dict:
     for before, step in zip(steps[:-1], steps[1:], strict=True):
         planned = planned_for(planner, before)
         x = positions[int(step["control_step"])]
-        k_rec = len(step["state"]["weights"])
+        k_rec = len(plan_estimate(step)["weights"])
         k_full = planner.estimate(x, planned).gmm.n_components
         mismatch += k_full != k_rec
         picks = [rng.choice(len(x), size=min(robots, len(x)), replace=False)

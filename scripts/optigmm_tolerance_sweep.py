@@ -47,6 +47,7 @@ def replay_states(planner, steps, **solve_options) -> list[dict]:
     as in a run; ``solve_options`` override the planner's settings (tau, gamma, eta,
     max_iterations) and pass the rest (objective_tol) to :func:`solve_optigmm`."""
     from crover_opt.gmm import GaussianMixture
+    from crover_opt.guidance import plan_estimate
     from crover_opt.macro.optigmm import solve_optigmm
 
     p = planner.settings
@@ -54,7 +55,7 @@ def replay_states(planner, steps, **solve_options) -> list[dict]:
                "max_iterations": p.max_iterations, **solve_options}
     previous, rows = None, []
     for step in steps:
-        state = GaussianMixture.from_dict(step["state"])
+        state = GaussianMixture.from_dict(plan_estimate(step))
         problem = planner.problem(state)
         t0 = time.perf_counter()
         res = solve_optigmm(problem, warm_start=previous, **options)

@@ -17,12 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
+from crover_opt.guidance import plan_estimate
 from crover_opt.sim.record import plan_steps
 
 
 def summary(folder: Path) -> dict:
     steps = plan_steps(folder)
-    k = np.array([len(s["state"]["weights"]) for s in steps])
+    k = np.array([len(plan_estimate(s)["weights"]) for s in steps])
     iterations = np.array([max(int(s["optigmm"]["iterations"]), 1) for s in steps])
     optigmm = np.array([s["optigmm"]["time_s"] for s in steps])
     estimation = np.array([s["estimation_time_s"] for s in steps])

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from crover_opt.guidance import plan_estimate
 from crover_opt.reproduce.records import RunRecord
 from crover_opt.reproduce.retime import optigmm_time, retime_records
 from crover_opt.runspec import RunSpec
@@ -71,7 +72,7 @@ def retime_runs(runs: list[Path], repeats: int) -> list[dict]:
             "n_robots": record.metrics["n_robots"],
             "in_run_s": entry["in_run_optigmm_s"],
             "in_run_iterations": [s["optigmm"]["iterations"] for s in steps],
-            "components": [len(s["state"]["weights"]) for s in steps],
+            "components": [len(plan_estimate(s)["weights"]) for s in steps],
             "retimed_median_s": entry["planning_s"],
             "retimed_iterations": entry["iterations"],
             "rounds": entry["rounds"],

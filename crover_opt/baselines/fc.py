@@ -61,12 +61,11 @@ import numpy as np
 import shapely
 from shapely.ops import nearest_points
 
-from ..guidance import GuidedStep
+from ..guidance import GuidedStep, gaussian_record
 from .sampling import (
     RRTStarConfig,
     SampledPathGuidance,
     assign,
-    gaussian_record,
     locate_on_polyline,
     rrt_star_path,
     sample_targets,
@@ -544,7 +543,7 @@ class FormationGuidance(SampledPathGuidance):
             waypoints = _lines(p_now, ends, self.span, cfg.chase_share * model.v_max, dt,
                                n_points)
             self._ends = ends
-            record.update(released=True, state=gaussian_record(ends))
+            record.update(released=True, planned=gaussian_record(ends))
             return GuidedStep(waypoints, steps, dt, record, failures, t_plan,
                               time.perf_counter() - t1)
         goal, heading = self._path_point(self.progress + self.speed * self.span)

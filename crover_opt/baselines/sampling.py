@@ -35,7 +35,7 @@ import shapely
 __all__ = ["FreeSpace", "SampledPathGuidance", "Tree", "RRTStarConfig", "SampledPath",
            "grow_rrt_star",
            "rrt_star_path", "shortcut", "sample_targets", "swarm_goal", "assign",
-           "gaussian_record", "locate_on_polyline"]
+           "locate_on_polyline"]
 
 
 class FreeSpace:
@@ -477,10 +477,3 @@ def assign(starts, ends) -> np.ndarray:
     return perm
 
 
-def gaussian_record(points) -> dict:
-    """Points as a one-component mixture in plan.json's format (its ``state``, which the
-    run's figure draws as an ellipse): their mean and covariance."""
-    p = np.asarray(points, dtype=float)
-    cov = np.cov(p.T) if len(p) > 1 else np.zeros((2, 2))
-    cov = cov + 1e-6 * np.eye(2)
-    return {"weights": [1.0], "means": [p.mean(axis=0).tolist()], "covariances": [cov.tolist()]}

@@ -65,13 +65,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..guidance import GuidedStep
+from ..guidance import GuidedStep, gaussian_record
 from .sampling import (
     FreeSpace,
     SampledPathGuidance,
     Tree,
     assign,
-    gaussian_record,
     grow_rrt_star,
     locate_on_polyline,
     sample_targets,
@@ -390,7 +389,7 @@ class TubeGuidance(SampledPathGuidance):
                   "lead_arc_m": float(self.lead), "chasing": int(chasing.sum()),
                   # robots in no disc (also those still gathering or already past the end)
                   "outside_tube": int(np.sum(~self.tube.contains(p_now))),
-                  "state": gaussian_record(waypoints[steps]), **self._start_record}
+                  "planned": gaussian_record(waypoints[steps]), **self._start_record}
         self._start_record = {}
         return GuidedStep(waypoints, steps, dt, record, failures, t_plan,
                           time.perf_counter() - t1)

@@ -177,7 +177,7 @@ class GMMGuidance:
         waypoints = apf_waypoints(p_now, mixtures, model.radius, self.obstacles, self.apf,
                                   carrier=carrier)
         t_waypoints = time.perf_counter() - t0
-        record = {"macro_step": macro_step, "state": state.to_dict(),
+        record = {"macro_step": macro_step, "estimated": state.to_dict(),
                   "planned": planned.to_dict(),
                   "stragglers": int(stray.sum()), "blocked": int(blocked.sum()),
                   "assignment_fallbacks": counts["assignment_fallbacks"],

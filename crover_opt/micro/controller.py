@@ -39,7 +39,7 @@ from .dmpc import DMPCConfig, ExactDMPC
 from .fast_dmpc import FastDMPC
 from .models import RobotModel
 from .orca import neighbour_pairs, orca_half_planes, pairs_within
-from .polytopes import obstacle_half_planes
+from .polytopes import joined, obstacle_half_planes, workspace_half_planes
 from .safety import (
     filter_by_braking,
     filter_by_speed_scaling,
@@ -171,10 +171,15 @@ class StepReport:
 
 
 class SwarmController:
-    """The microscopic controller of ``n_robots`` robots of one model."""
+    """The microscopic controller of ``n_robots`` robots of one model.
+
+    ``obstacles`` are convex polygons; ``workspace`` the box (xmin, xmax, ymin, ymax) the
+    robots must stay in (None: unbounded), whose edges give position rows as the
+    obstacles do (:func:`~crover_opt.micro.polytopes.workspace_half_planes`).
+    """
 
     def __init__(self, model: RobotModel, n_robots: int, obstacles, *,
-                 config: ControlConfig | None = None) -> None:
+                 config: ControlConfig | None = None, workspace=None) -> None:
         cfg = config or ControlConfig()
         solver = "fast" if cfg.solver == "auto" else cfg.solver
         if solver not in ("fast", "exact"):
@@ -182,6 +187,7 @@ class SwarmController:
         self.model, self.cfg, self.solver = model, cfg, solver
         self.n_robots = n_robots
         self.obstacles = tuple(obstacles)
+        self.workspace = None if workspace is None else tuple(float(v) for v in workspace)
         self.safe_radius = model.radius * (1 + cfg.safety_margin)
         # Localisation noise: a pair's distance keeps pair_margin more, an obstacle row
         # obstacle_margin more (the obstacle rows are those of a larger radius).
@@ -269,6 +275,9 @@ class SwarmController:
         t2 = time.perf_counter()
         walls = obstacle_half_planes(p, self.obstacle_radius, self.obstacles,
                                      self.obstacle_reach)
+        if self.workspace is not None:
+            walls = joined(walls, workspace_half_planes(p, self.obstacle_radius,
+                                                        self.workspace, self.obstacle_reach))
         n_walls = len(walls.owner)          # the polytope rows (Voronoi rows may follow)
         t3 = time.perf_counter()
         if caps.voronoi_rows_in_qp and self.cfg.hard_safety:

@@ -9,6 +9,11 @@ robot's radius:
 A convex obstacle lies entirely on the far side of its supporting line at ``o*``, so any
 centre ``p`` satisfying all of a robot's half-planes keeps the disc clear of those
 obstacles.  The DMPC imposes them on the predicted positions.
+
+The workspace ``W`` bounds the robots too (section III: the obstacles lie in ``W``, and the
+robots move in it): :func:`workspace_half_planes` gives the rows that keep a disc inside
+``W``'s box, ``x_min + radius <= x <= x_max - radius`` and the same in y, for the edges
+within ``reach``.  They join the obstacle rows (``SwarmController(workspace=...)``).
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import numpy as np
 
 from ..geometry import signed_distances
 
-__all__ = ["ObstaclePlanes", "obstacle_half_planes"]
+__all__ = ["ObstaclePlanes", "obstacle_half_planes", "workspace_half_planes", "joined"]
 
 
 @dataclass(frozen=True)
@@ -54,3 +59,25 @@ def obstacle_half_planes(positions, radius: float, obstacles, reach: float) -> O
     closest = p[robot] - sd[obs_idx, robot][:, None] * n  # o* = p - sd n   (eq. 4)
     offset = -(np.einsum("ij,ij->i", n, closest) + radius)
     return ObstaclePlanes(owner=robot, normal=-n, offset=offset)
+
+
+def workspace_half_planes(positions, radius: float, bounds, reach: float) -> ObstaclePlanes:
+    """The rows ``n . p <= b`` that keep each robot's disc inside the box ``bounds``
+    (xmin, xmax, ymin, ymax), one per edge within ``reach`` of the centre, as
+    :func:`obstacle_half_planes` keeps an obstacle's (an edge farther than that cannot be
+    met in one solve); a centre already beyond an edge keeps that edge's row."""
+    p = np.atleast_2d(np.asarray(positions, dtype=float))
+    xmin, xmax, ymin, ymax = (float(v) for v in bounds)
+    # Outward normals of the four edges and each edge's bound on n . p.
+    normals = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+    limits = np.array([-(xmin + radius), xmax - radius, -(ymin + radius), ymax - radius])
+    distance = limits[None, :] - p @ normals.T + radius       # (N, 4): centre to each edge
+    robot, edge = np.nonzero(distance <= reach)
+    return ObstaclePlanes(owner=robot, normal=normals[edge], offset=limits[edge])
+
+
+def joined(*planes: ObstaclePlanes) -> ObstaclePlanes:
+    """The rows of several :class:`ObstaclePlanes`, in the order given."""
+    return ObstaclePlanes(np.concatenate([q.owner for q in planes]),
+                          np.concatenate([q.normal for q in planes]),
+                          np.concatenate([q.offset for q in planes]))

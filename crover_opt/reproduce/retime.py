@@ -40,6 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..guidance import plan_estimate
+
 __all__ = ["RETIMED_FILE", "ROUNDS", "STATISTIC", "load_or_retime", "retime_records",
            "retimed_tp", "planning_time", "optigmm_time"]
 
@@ -109,7 +111,7 @@ def retime_records(records: list, rounds: int = ROUNDS, *, progress: bool = Fals
     for record in records:
         try:
             steps = record.plans()
-            states = [GaussianMixture.from_dict(step["state"]) for step in steps]
+            states = [GaussianMixture.from_dict(plan_estimate(step)) for step in steps]
             if not states:
                 warnings.warn(f"{record.run_id}: not re-timed (plan.json holds no macro "
                               "step)", stacklevel=2)

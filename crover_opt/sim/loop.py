@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..guidance import complete_plan_record
 from ..macro.guidance import GuidanceConfig, crover_guidance
 from ..micro.controller import ControlConfig, SwarmController
 from ..micro.dmpc import DMPCConfig
@@ -80,10 +81,12 @@ class Faults:
             mask[rng.choice(n, size=k, replace=False)] = True
         return mask
 
-    def record(self) -> dict:
-        """The faults as metrics.json records them."""
+    def record(self, n: int | None = None) -> dict:
+        """The faults as metrics.json records them; with the swarm size ``n``, ``stuck``
+        lists every stuck robot (those given and those drawn by ``stuck_fraction``)."""
+        stuck = list(self.stuck) if n is None else np.flatnonzero(self.stuck_mask(n)).tolist()
         return {"position_noise_m": float(self.position_noise),
-                "stuck_fraction": float(self.stuck_fraction), "stuck": list(self.stuck),
+                "stuck_fraction": float(self.stuck_fraction), "stuck": stuck,
                 "solver_failure_rate": float(self.solver_failure_rate),
                 "fault_seed": int(self.seed)}
 
@@ -138,10 +141,10 @@ class Tally:
         self.t_p += guided.t_plan
         self.t_c += guided.t_waypoints
         self.control_times["apf"] += guided.t_waypoints
-        if guided.record is not None:
-            self.plans.append({**guided.record, "sim_time_s": self.control_steps * dt,
-                               "control_step": self.control_steps,
-                               "estimation_time_s": self.last_est})
+        self.plans.append({**complete_plan_record(guided, self.macro_steps),
+                           "sim_time_s": self.control_steps * dt,
+                           "control_step": self.control_steps,
+                           "estimation_time_s": self.last_est})
 
     def add_control(self, report, seconds: float) -> None:
         self.t_c += seconds
@@ -271,7 +274,8 @@ def run_closed_loop(scenario, config: LoopConfig | None = None, *, guidance=None
 
     guidance = guidance or crover_guidance(scenario, model, cfg)                 # line 1
     control = guidance.control or cfg.control or default_control(scenario, cfg.faults)
-    controller = SwarmController(model, scenario.n_robots, guidance.obstacles, config=control)
+    controller = SwarmController(model, scenario.n_robots, guidance.obstacles, config=control,
+                                 workspace=scenario.workspace.bounds)
     if controller.solver == "fast":   # compiled kernels: set-up time, never t_c
         warm_up(model, progress=cfg.progress)
     swarm = SimulatedSwarm(scenario.start_positions, scenario.swarm.target, model, cfg.faults)

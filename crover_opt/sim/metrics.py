@@ -14,6 +14,13 @@ reference).  The paper's definitions (section VII-A):
 
 ``D_whole_run_m`` and ``E_whole_run`` are the same sums over the whole recording (what the
 robots do after arriving included), kept for comparison and labelled as such.
+
+The robots move in the workspace ``W`` (section III), so a run also reports
+``min_diw_m``, the min over time and robots of the disc's clearance to ``W``'s edges
+(negative: the disc is partly or wholly outside ``W``), and ``workspace_exits``, the robots
+whose disc ever left ``W``; a run with an exit does not succeed (the paper's Fig. 6 caption
+discards the Tube baseline beyond 25 robots because "most robots move outside the
+workspace").
 """
 
 from __future__ import annotations
@@ -24,10 +31,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..geometry import signed_distances
+from ..guidance import plan_estimate
 
 __all__ = ["path_lengths", "first_arrival", "min_pair_clearance", "pair_clearance_per_step",
-           "obstacle_clearance_per_robot", "energy", "arrived", "inside_target",
-           "trajectory_metrics", "run_metrics", "peak_memory_mb"]
+           "obstacle_clearance_per_robot", "workspace_clearance_per_robot", "energy",
+           "arrived", "inside_target", "trajectory_metrics", "run_metrics", "peak_memory_mb"]
 
 
 def path_lengths(positions, until=None) -> np.ndarray:
@@ -112,12 +120,33 @@ def arrived(points, target, reach_mahalanobis: float) -> np.ndarray:
     return target.mahalanobis(np.atleast_2d(points)).min(axis=1) <= reach_mahalanobis
 
 
+def workspace_clearance_per_robot(positions, radius: float, bounds) -> np.ndarray:
+    """Each robot's smallest ``sd_W(x_i(t)) - r`` over time, ``(N,)`` metres, where
+    ``sd_W`` is the signed distance of the centre to the boundary of the box ``bounds``
+    (xmin, xmax, ymin, ymax): the distance to the nearest edge inside, minus the distance
+    to the box outside.  Negative: the disc crosses the edge or lies beyond it."""
+    x = np.asarray(positions, dtype=float)
+    xmin, xmax, ymin, ymax = (float(v) for v in bounds)
+    px, py = x[..., 0], x[..., 1]
+    inside = np.minimum(np.minimum(px - xmin, xmax - px), np.minimum(py - ymin, ymax - py))
+    beyond = np.hypot(np.maximum(np.maximum(xmin - px, px - xmax), 0.0),
+                      np.maximum(np.maximum(ymin - py, py - ymax), 0.0))
+    sd = np.where(inside >= 0, inside, -beyond)
+    return sd.min(axis=0) - radius
+
+
 def trajectory_metrics(positions, dt: float, radius: float, obstacles, target,
-                       reach_mahalanobis: float) -> dict:
-    """The trajectory part of ``metrics.json`` (the keys INTERFACE.md section 4 defines)."""
+                       reach_mahalanobis: float, workspace=None) -> dict:
+    """The trajectory part of ``metrics.json`` (the keys INTERFACE.md section 4 defines,
+    and with ``workspace``, the box (xmin, xmax, ymin, ymax), ``min_diw_m`` and
+    ``workspace_exits``)."""
     x = np.asarray(positions, dtype=float)
     min_dij = min_pair_clearance(x, radius)
     min_dio = float(obstacle_clearance_per_robot(x, radius, obstacles).min())
+    edges = {}
+    if workspace is not None:
+        diw = workspace_clearance_per_robot(x, radius, workspace)
+        edges = {"min_diw_m": float(diw.min()), "workspace_exits": int((diw < 0).sum())}
     inside = inside_target(x, target, reach_mahalanobis)
     first = first_arrival(x, target, reach_mahalanobis, inside=inside)
     ever = inside.any(axis=0)
@@ -132,6 +161,7 @@ def trajectory_metrics(positions, dt: float, radius: float, obstacles, target,
         # t_dest (section VIII): "the average time for robots to reach the target area",
         # the mean over robots of the simulated time each first arrives (None unless all do)
         "t_dest_s": float(first.mean() * dt) if ever.all() else None,
+        **edges,
     }
 
 
@@ -160,10 +190,11 @@ def run_metrics(run, origin: dict | None = None) -> dict:
 
     sc, tally = run.scenario, run.tally
     traj = trajectory_metrics(run.positions, run.dt, run.radius, sc.obstacles,
-                              sc.swarm.target, sc.swarm.reach_mahalanobis)
+                              sc.swarm.target, sc.swarm.reach_mahalanobis,
+                              workspace=sc.workspace.bounds)
     contact = (traj["min_dij_m"] is not None and traj["min_dij_m"] < 0) or \
         (traj["min_dio_m"] is not None and traj["min_dio_m"] < 0)
-    success = run.stopped == "arrived" and not contact
+    success = run.stopped == "arrived" and not contact and traj["workspace_exits"] == 0
     n_ctl = max(tally.control_steps, 1)
     n_macro = max(tally.macro_steps, 1)
     binding = [p.get("binding_cvar_rows") for p in tally.plans]
@@ -180,8 +211,9 @@ def run_metrics(run, origin: dict | None = None) -> dict:
         "t_s": float(run.t_s), "t_p_s": float(tally.t_p), "t_c_s": float(tally.t_c),
         "t_p_per_macro_step_s": float(tally.t_p / n_macro),
         "t_p_estimation_s": float(tally.t_est),
-        "components_per_macro_step": [len(p["state"]["weights"]) for p in tally.plans
-                                      if "state" in p],
+        # EstGMM's components (planners without a GMM of their own have none to count)
+        "components_per_macro_step": [len(plan_estimate(p)["weights"]) for p in tally.plans
+                                      if "optigmm" in p],
         "binding_cvar_rows_per_macro_step": binding if all(b is not None for b in binding)
         else None,
         "stragglers_per_macro_step": [p.get("stragglers") for p in tally.plans],
@@ -206,7 +238,7 @@ def run_metrics(run, origin: dict | None = None) -> dict:
         "stuck_robots": int(run.stuck.sum()),
         "estgmm_outliers_max": int(max(tally.outliers, default=0)),
         "estgmm_outliers_last": int(tally.outliers[-1]) if tally.outliers else 0,
-        "faults": run.faults.record(),
+        "faults": run.faults.record(int(sc.n_robots)),
         "dt": float(run.dt), "radius_m": float(run.radius),
         "robot_model": sc.swarm.robot.model,
         "controller": run.controller,

@@ -142,6 +142,7 @@ def test_stuck_robots_are_outliers_and_the_others_arrive(write_scenario):
     assert m["min_dij_m"] >= 0 and m["min_dio_m"] >= 0
     stuck = np.nonzero(run.stuck)[0]
     assert np.array_equal(run.positions[-1, stuck], run.positions[0, stuck])
+    assert m["faults"]["stuck"] == stuck.tolist()   # the drawn robots, not only given ones
     assert m["estgmm_outliers_max"] >= 1          # EstGMM saw the robot left behind
 
 
@@ -221,3 +222,28 @@ def test_ctrl_c_writes_the_partial_run(tmp_path):
     assert metrics["stopped"] == "interrupted" and metrics["success"] is False
     assert not [p for p in out.iterdir() if p.name.startswith(".")]   # no temporary files
     check_run_folder(out, load_scenario("scenario1"))
+
+
+@pytest.mark.parametrize("method", ["crover", "kappa0", "fc", "pc", "tube", "cc-adoc"])
+def test_every_method_writes_the_plan_entries_of_the_contract(method, tiny_path, tmp_path):
+    """INTERFACE.md section 4: per macro step the estimated and planned GMM, sim_time_s,
+    control_step (the row of trajectories.npz where the step starts) and
+    binding_cvar_rows, whatever the planner; and the robots stay in the workspace."""
+    import json
+
+    from crover_opt.cli import main
+    from crover_opt.gmm import GaussianMixture
+
+    out = tmp_path / method
+    assert main(["run", str(tiny_path), "--method", method, "--max-macro-steps", "2",
+                 "--out", str(out), "--quiet"]) == 3
+    steps = json.loads((out / "plan.json").read_text())["macro_steps"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert len(steps) == metrics["macro_steps"] == 2
+    for k, step in enumerate(steps):
+        for key in ("estimated", "planned"):
+            mixture = GaussianMixture.from_dict(step[key])
+            assert mixture.means.shape[1] == 2
+        assert step["control_step"] * metrics["dt"] == pytest.approx(step["sim_time_s"])
+        assert isinstance(step["binding_cvar_rows"], int) and step["macro_step"] == k
+    assert metrics["workspace_exits"] == 0 and metrics["min_diw_m"] > 0

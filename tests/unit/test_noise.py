@@ -167,7 +167,8 @@ def test_the_loop_tells_its_default_controller_the_injected_noise(monkeypatch):
     class Built(Exception):
         pass
 
-    def spy(model, n_robots, obstacles, config):
+    def spy(model, n_robots, obstacles, config, workspace):
+        assert workspace == (0.0, 200.0, 0.0, 160.0)     # the map's edges bound the robots
         raise Built(config)
 
     monkeypatch.setattr(loop, "SwarmController", spy)
