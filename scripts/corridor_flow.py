@@ -1,0 +1,106 @@
+"""Which passage sets the end of a run: robots through each cut, when, and at what flow.
+
+A cut is a vertical segment ``x = X`` for ``Y0 <= y < Y1`` (one passage of a map's column of
+obstacles).  For every robot this finds the first trajectory row at which its x reaches X
+and the y it crossed at; per cut it gives how many robots crossed through it, the 5th,
+50th and 95th percentiles of their crossing times, the flow through it (robots per second
+in ``--window``-second windows: the peak, and the mean over the windows above half the
+peak) and the band of y they used (5th-95th percentile).  The cut whose 95th percentile
+comes last is the one the swarm's last robots wait for.
+
+    .venv/bin/python scripts/corridor_flow.py RUN_FOLDER --cut 126:0:50 --cut 126:50:110 \
+        --cut 126:110:160 [--window 20]
+
+``RUN_FOLDER`` holds ``trajectories.npz`` (INTERFACE.md section 4).  Robots that never reach
+X are counted apart (``never``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Cut:
+    x: float
+    y0: float
+    y1: float
+
+    @classmethod
+    def parse(cls, text: str) -> Cut:
+        try:
+            x, y0, y1 = (float(v) for v in text.split(":"))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"a cut is X:Y0:Y1 (metres), got {text!r}") from None
+        if not y0 < y1:
+            raise argparse.ArgumentTypeError(f"a cut needs Y0 < Y1, got {text!r}")
+        return cls(x, y0, y1)
+
+    def label(self) -> str:
+        return f"x = {self.x:g} m, {self.y0:g} <= y < {self.y1:g} m"
+
+
+def first_crossings(positions: np.ndarray, x: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per robot: the first row at which its x is at least ``x`` (-1: never) and its y there."""
+    past = positions[:, :, 0] >= x
+    row = np.where(past.any(axis=0), np.argmax(past, axis=0), -1)
+    y = positions[np.maximum(row, 0), np.arange(positions.shape[1]), 1]
+    return row, np.where(row >= 0, y, np.nan)
+
+
+def cut_flow(positions: np.ndarray, dt: float, cuts, window: float = 20.0) -> list[dict]:
+    """One dict per cut: ``robots``, crossing-time percentiles ``t5``/``t50``/``t95`` (s),
+    ``peak_flow`` and ``busy_flow`` (robots/s), ``y5``/``y95`` (m); and one last dict for
+    the robots that reach no cut's X (``never``)."""
+    rows = []
+    duration = (len(positions) - 1) * dt
+    edges = np.arange(0.0, duration + window, window)
+    crossings = {c.x: first_crossings(positions, c.x) for c in cuts}
+    for cut in cuts:
+        row, y = crossings[cut.x]
+        through = (row >= 0) & (y >= cut.y0) & (y < cut.y1)
+        t, ys = row[through] * dt, y[through]
+        entry = {"cut": cut.label(), "robots": int(through.sum())}
+        if through.any():
+            counts, _ = np.histogram(t, bins=edges)
+            flows = counts / window
+            busy = flows[flows > 0.5 * flows.max()]
+            entry.update(t5=float(np.percentile(t, 5)), t50=float(np.median(t)),
+                         t95=float(np.percentile(t, 95)), peak_flow=float(flows.max()),
+                         busy_flow=float(busy.mean()), y5=float(np.percentile(ys, 5)),
+                         y95=float(np.percentile(ys, 95)))
+        rows.append(entry)
+    never = np.ones(positions.shape[1], bool)
+    for row, _ in crossings.values():
+        never &= row < 0
+    rows.append({"cut": "never", "robots": int(never.sum())})
+    return rows
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path)
+    ap.add_argument("--cut", type=Cut.parse, action="append", required=True)
+    ap.add_argument("--window", type=float, default=20.0)
+    args = ap.parse_args(argv)
+    data = np.load(args.run / "trajectories.npz")
+    positions, dt = data["positions"], float(data["dt"])
+    print(f"{args.run}: {positions.shape[1]} robots, {(len(positions) - 1) * dt:.1f} s")
+    print("| cut | robots | crossing t 5 / 50 / 95 % (s) | flow peak / busy (robots/s) "
+          "| y used 5-95 % (m) |")
+    print("|---|---|---|---|---|")
+    for r in cut_flow(positions, dt, args.cut, args.window):
+        if "t50" not in r:
+            print(f"| {r['cut']} | {r['robots']} | | | |")
+            continue
+        print(f"| {r['cut']} | {r['robots']} | {r['t5']:.0f} / {r['t50']:.0f} / "
+              f"{r['t95']:.0f} | {r['peak_flow']:.1f} / {r['busy_flow']:.1f} | "
+              f"{r['y5']:.1f}-{r['y95']:.1f} |")
+
+
+if __name__ == "__main__":
+    main()

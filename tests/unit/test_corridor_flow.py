@@ -1,0 +1,52 @@
+"""scripts/corridor_flow.py against a closed form: queues of robots in lanes, moving at one
+speed, cross a cut at ``lanes * v / spacing`` robots per second, robot i of a lane at
+``(x_cut - x_i) / v``."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from scripts.corridor_flow import Cut, cut_flow, first_crossings
+
+
+def _lanes(ys, per_lane: int, spacing: float, speed: float, steps: int, dt: float):
+    """Robots queued at x = -spacing * (i + 1) on each lane y, all moving at ``speed``."""
+    start = np.array([(-spacing * (i + 1), y) for y in ys for i in range(per_lane)], float)
+    t = np.arange(steps + 1)[:, None, None] * dt
+    return start[None] + t * np.array([speed, 0.0])[None, None]
+
+
+def test_flow_and_times_of_queued_lanes():
+    dt, speed, spacing = 0.1, 0.5, 1.0
+    lower, upper = [1.0, 2.0, 3.0], [12.0]
+    per_lane = 100                        # the last robot crosses at 200 s
+    x = _lanes(lower + upper, per_lane, spacing, speed, steps=2100, dt=dt)
+    rows = cut_flow(x, dt, [Cut(0.0, 0.0, 10.0), Cut(0.0, 10.0, 20.0)], window=20.0)
+    low, up, never = rows
+    assert (low["robots"], up["robots"], never["robots"]) == (300, 100, 0)
+    crossing = spacing * np.arange(1, per_lane + 1) / speed          # per lane, seconds
+    # Rows are dt apart: a crossing is seen at the first row at or past it.
+    for r in (low, up):
+        assert r["t50"] == pytest.approx(np.median(crossing), abs=dt)
+        assert r["t95"] == pytest.approx(np.percentile(crossing, 95), abs=dt)
+    # A full window holds window * v / spacing crossings per lane.
+    assert low["peak_flow"] == pytest.approx(3 * speed / spacing, abs=3 / 20)
+    assert up["busy_flow"] == pytest.approx(speed / spacing, abs=1 / 20)
+    assert (low["y5"], low["y95"]) == (1.0, 3.0)
+
+
+def test_robots_that_never_reach_the_cut():
+    x = _lanes([5.0], 10, 1.0, 0.5, steps=100, dt=0.1)     # 10 s: robots 1-5 cross
+    row, y = first_crossings(x, 0.0)
+    assert (row >= 0).sum() == 5 and np.isnan(y[row < 0]).all()
+    *_, never = cut_flow(x, 0.1, [Cut(0.0, 0.0, 10.0)])
+    assert never["robots"] == 5
+
+
+@pytest.mark.parametrize("text", ["126:50", "a:0:1", "126:50:50", "126:60:50"])
+def test_bad_cuts_are_refused(text):
+    with pytest.raises(argparse.ArgumentTypeError):
+        Cut.parse(text)
