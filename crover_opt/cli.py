@@ -365,7 +365,7 @@ def _cmd_crosscheck(args) -> int:
 
     scenario = _load(args)
     if args.dump is not None:
-        _check_out_dir(args.dump, force=True)
+        _check_out_dir(args.dump, force=True, flag="--dump")
     steps = macro_rollout(scenario)
     picks = pick_states(steps, args.states)
     all_good = True

@@ -164,3 +164,13 @@ def test_crosscheck_states_within_one_percent(scenario, flags, capsys):
     assert status == 0
     assert all(r["optigmm"]["max_cvar_violation"] == 0.0 for r in records)
     assert np.median([r["relative_gap"] for r in records]) <= 0.01
+
+
+def test_dump_that_is_a_file_is_refused_naming_the_flag(tmp_path, capsys):
+    from crover_opt.cli import main
+
+    target = tmp_path / "taken"
+    target.write_text("a file")
+    assert main(["crosscheck", "scenario1", "--robots", "25", "--dump", str(target)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"error: {target}: --dump: exists and is not a directory"
