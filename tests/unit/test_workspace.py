@@ -64,3 +64,22 @@ def test_controller_keeps_a_robot_inside_the_workspace(robot, solver):
         closest = min(closest, x[0, 0])
     assert closest >= ctl.safe_radius - 1e-6           # never beyond the rows
     assert x[0, 0] <= ctl.safe_radius + 0.05           # it did drive up to the edge
+
+
+def test_workspace_exits_script_on_a_run_folder(tmp_path):
+    """scripts/workspace_exits.py on a fabricated scenario1 run: one robot's disc reaches
+    2 m beyond x = 200 m for one of its four rows, the other stays inside."""
+    import json
+
+    from scripts.workspace_exits import exits
+
+    x = np.zeros((4, 2, 2))
+    x[:, 0] = [100.0, 80.0]
+    x[:, 1] = [[190.0, 80.0], [198.0, 80.0], [201.88, 80.0], [195.0, 80.0]]
+    np.savez(tmp_path / "trajectories.npz", positions=x, dt=0.1, radius=0.12)
+    (tmp_path / "metrics.json").write_text(json.dumps({"scenario": "scenario1",
+                                                       "method": "crover"}))
+    r = exits(tmp_path)
+    assert (r["robots"], r["exits"]) == (2, 1)
+    assert r["farthest_m"] == pytest.approx(2.0)
+    assert r["rows_outside"] == pytest.approx(1 / 8)
