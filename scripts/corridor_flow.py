@@ -8,8 +8,12 @@ in ``--window``-second windows: the peak, and the mean over the windows above ha
 peak) and the band of y they used (5th-95th percentile).  The cut whose 95th percentile
 comes last is the one the swarm's last robots wait for.
 
+With ``--region X0:X1:Y0:Y1`` (a box) and ``--at T ...`` (seconds) it also gives, at each
+time, the robots in the box that have not yet entered the target area, their packing
+fraction ``n pi r^2 / area`` and their mean speed and x velocity over the next second.
+
     .venv/bin/python scripts/corridor_flow.py RUN_FOLDER --cut 126:0:50 --cut 126:50:110 \
-        --cut 126:110:160 [--window 20]
+        --cut 126:110:160 [--window 20] [--region 112:138:78:98 --at 250 300 350]
 
 ``RUN_FOLDER`` holds ``trajectories.npz`` (INTERFACE.md section 4).  Robots that never reach
 X are counted apart (``never``).
@@ -42,6 +46,48 @@ class Cut:
 
     def label(self) -> str:
         return f"x = {self.x:g} m, {self.y0:g} <= y < {self.y1:g} m"
+
+
+@dataclass(frozen=True)
+class Region:
+    x0: float
+    x1: float
+    y0: float
+    y1: float
+
+    @classmethod
+    def parse(cls, text: str) -> Region:
+        try:
+            x0, x1, y0, y1 = (float(v) for v in text.split(":"))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"a region is X0:X1:Y0:Y1 (metres), got "
+                                             f"{text!r}") from None
+        if not (x0 < x1 and y0 < y1):
+            raise argparse.ArgumentTypeError(f"a region needs X0 < X1 and Y0 < Y1, got {text!r}")
+        return cls(x0, x1, y0, y1)
+
+
+def region_crowd(positions: np.ndarray, dt: float, radius: float, region: Region, times,
+                 waiting=None) -> list[dict]:
+    """At each of ``times`` (s): the robots inside ``region`` (of those ``waiting`` says,
+    default all), their packing fraction and their mean speed and x velocity over the
+    next second (or the rows left)."""
+    area = (region.x1 - region.x0) * (region.y1 - region.y0)
+    ahead = max(1, int(round(1.0 / dt)))
+    out = []
+    for t in times:
+        k = min(int(round(t / dt)), len(positions) - 2)
+        k1 = min(k + ahead, len(positions) - 1)
+        p, v = positions[k], (positions[k1] - positions[k]) / ((k1 - k) * dt)
+        inside = ((p[:, 0] > region.x0) & (p[:, 0] < region.x1) & (p[:, 1] > region.y0)
+                  & (p[:, 1] < region.y1))
+        if waiting is not None:
+            inside &= waiting[k]
+        n = int(inside.sum())
+        out.append({"t": k * dt, "robots": n, "packing": n * np.pi * radius**2 / area,
+                    "speed": float(np.linalg.norm(v[inside], axis=1).mean()) if n else 0.0,
+                    "vx": float(v[inside, 0].mean()) if n else 0.0})
+    return out
 
 
 def first_crossings(positions: np.ndarray, x: float) -> tuple[np.ndarray, np.ndarray]:
@@ -86,9 +132,11 @@ def main(argv=None) -> None:
     ap.add_argument("run", type=Path)
     ap.add_argument("--cut", type=Cut.parse, action="append", required=True)
     ap.add_argument("--window", type=float, default=20.0)
+    ap.add_argument("--region", type=Region.parse, action="append", default=[])
+    ap.add_argument("--at", type=float, nargs="+", default=[])
     args = ap.parse_args(argv)
     data = np.load(args.run / "trajectories.npz")
-    positions, dt = data["positions"], float(data["dt"])
+    positions, dt, radius = data["positions"], float(data["dt"]), float(data["radius"])
     print(f"{args.run}: {positions.shape[1]} robots, {(len(positions) - 1) * dt:.1f} s")
     print("| cut | robots | crossing t 5 / 50 / 95 % (s) | flow peak / busy (robots/s) "
           "| y used 5-95 % (m) |")
@@ -100,6 +148,24 @@ def main(argv=None) -> None:
         print(f"| {r['cut']} | {r['robots']} | {r['t5']:.0f} / {r['t50']:.0f} / "
               f"{r['t95']:.0f} | {r['peak_flow']:.1f} / {r['busy_flow']:.1f} | "
               f"{r['y5']:.1f}-{r['y95']:.1f} |")
+    if args.region and args.at:
+        import json
+
+        from crover_opt.scenario import load_scenario
+        from crover_opt.sim.metrics import inside_target
+
+        scenario = json.loads((args.run / "metrics.json").read_text())["scenario"]
+        swarm = load_scenario(scenario, robots=2).swarm
+        arrived = np.logical_or.accumulate(
+            inside_target(positions, swarm.target, swarm.reach_mahalanobis), axis=0)
+        for region in args.region:
+            print(f"\nregion x {region.x0:g}-{region.x1:g}, y {region.y0:g}-{region.y1:g} m "
+                  "(robots not yet arrived)")
+            print("| t (s) | robots | packing | speed (m/s) | vx (m/s) |")
+            print("|---|---|---|---|---|")
+            for r in region_crowd(positions, dt, radius, region, args.at, ~arrived):
+                print(f"| {r['t']:.0f} | {r['robots']} | {r['packing']:.3f} | "
+                      f"{r['speed']:.2f} | {r['vx']:.2f} |")
 
 
 if __name__ == "__main__":

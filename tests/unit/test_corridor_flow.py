@@ -50,3 +50,22 @@ def test_robots_that_never_reach_the_cut():
 def test_bad_cuts_are_refused(text):
     with pytest.raises(argparse.ArgumentTypeError):
         Cut.parse(text)
+
+
+def test_region_crowd_of_a_moving_lattice():
+    """A square lattice at spacing a moving at v: n robots in a box, packing
+    n pi r^2 / area, speed |v| and vx v_x."""
+    from scripts.corridor_flow import Region, region_crowd
+
+    gx, gy = np.meshgrid(np.arange(0.5, 10, 1.0), np.arange(0.5, 4, 1.0), indexing="ij")
+    start = np.c_[gx.ravel(), gy.ravel()]                       # 40 robots, 10 x 4 m
+    t = np.arange(51)[:, None, None] * 0.1
+    x = start[None] + t * np.array([0.3, 0.4])[None, None]
+    (row,) = region_crowd(x, 0.1, 0.12, Region(-1.0, 20.0, -1.0, 20.0), [2.0])
+    assert row["robots"] == 40 and row["t"] == pytest.approx(2.0)
+    assert row["packing"] == pytest.approx(40 * np.pi * 0.12**2 / 21**2)
+    assert (row["speed"], row["vx"]) == (pytest.approx(0.5), pytest.approx(0.3))
+    waiting = np.zeros(x.shape[:2], bool)
+    waiting[:, :10] = True
+    assert region_crowd(x, 0.1, 0.12, Region(-1.0, 20.0, -1.0, 20.0), [2.0],
+                        waiting)[0]["robots"] == 10
