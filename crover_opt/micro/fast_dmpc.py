@@ -216,7 +216,7 @@ class FastDMPC:
             hi.append(b - (c @ (p_bar[:, 0] - x0[:, :2])[..., None])[..., 0] / model.dt)
         if obstacles is not None and len(obstacles[0]):
             m = self._rows_needed(obstacles[0], r, cfg.max_obstacles)
-            c, b = self._padded(obstacles, r, m)
+            c, b = self._padded(obstacles, r, m, at=x0[:, :2])
             rows.append(_plane_rows(c, psens_b, 1.0,    # (R, N, m, nb) as (R, N m, nb)
                                     lambda: (c[:, None] @ psens_b).reshape(r, n * m, nb)))
             slack.append(np.c_[np.zeros(n * m), np.full(n * m, -1.0)])
@@ -341,15 +341,22 @@ class FastDMPC:
         return int(min(cap, np.bincount(np.asarray(owner), minlength=r).max()))
 
     @staticmethod
-    def _padded(planes, r: int, m: int) -> tuple[np.ndarray, np.ndarray]:
-        """Per-robot (R, m, 2) normals and (R, m) offsets, tightest rows kept (ties in the
-        order given); unused entries are the padding row ``0 p <= 1``."""
+    def _padded(planes, r: int, m: int, at=None) -> tuple[np.ndarray, np.ndarray]:
+        """Per-robot (R, m, 2) normals and (R, m) offsets of rows ``n . q <= b``, the
+        tightest ``m`` kept (ties in the order given); unused entries are the padding row
+        ``0 q <= 1``.  Tightest: the least room ``b - n . at[owner]`` at the robots' points
+        ``at`` (R, 2) (their positions, for position rows), else at zero (velocity rows:
+        ``b``).  Ranking position rows by ``b`` alone, as before session 35, kept the rows
+        of whatever lay nearest the origin, not nearest the robot."""
         owner, normal, offset = planes
+        owner = np.ascontiguousarray(owner, dtype=np.int64)
+        normal = np.ascontiguousarray(normal, dtype=float)
+        offset = np.ascontiguousarray(offset, dtype=float)
+        room = offset if at is None else offset - np.einsum(
+            "ki,ki->k", normal, np.asarray(at, dtype=float)[owner])
         c = np.zeros((r, m, 2))
         b = np.full((r, m), 1.0)
-        _pad_tightest(np.ascontiguousarray(owner, dtype=np.int64),
-                      np.ascontiguousarray(normal, dtype=float),
-                      np.ascontiguousarray(offset, dtype=float), c, b)
+        _pad_tightest(owner, normal, offset, np.ascontiguousarray(room), c, b)
         return c, b
 
 
@@ -497,10 +504,10 @@ def _plane_bounds_into(b, c, p_bar, out):
 
 
 @numba.njit(cache=True)
-def _pad_tightest(owner, normal, offset, c, b):
-    """``c[i, :], b[i, :]`` = robot ``i``'s rows by increasing offset, the first ``m`` kept:
-    the order of ``np.lexsort((offset, owner))`` (stable, NaN last), by a counting sort on
-    the owner and an insertion sort of each robot's few rows."""
+def _pad_tightest(owner, normal, offset, key, c, b):
+    """``c[i, :], b[i, :]`` = robot ``i``'s rows by increasing ``key``, the first ``m``
+    kept: the order of ``np.lexsort((key, owner))`` (stable, NaN last), by a counting sort
+    on the owner and an insertion sort of each robot's few rows."""
     r, m = b.shape
     count = np.zeros(r + 1, dtype=np.int64)
     for k in range(len(owner)):
@@ -516,9 +523,9 @@ def _pad_tightest(owner, normal, offset, c, b):
         lo, hi = count[i], count[i + 1]
         for a in range(lo + 1, hi):
             k = order[a]
-            key = offset[k]
+            kk = key[k]
             j = a
-            while j > lo and _before(key, offset[order[j - 1]]):
+            while j > lo and _before(kk, key[order[j - 1]]):
                 order[j] = order[j - 1]
                 j -= 1
             order[j] = k

@@ -93,7 +93,8 @@ def _compile(closed_form_model) -> None:
     from .apf import attractive_gradient
     from .fast_dmpc import FastDMPC
 
-    FastDMPC._padded((np.array([1, 0, 1]), np.ones((3, 2)), np.array([0.5, 0.2, 0.1])), 2, 2)
+    FastDMPC._padded((np.array([1, 0, 1]), np.ones((3, 2)), np.array([0.5, 0.2, 0.1])), 2, 2,
+                     at=np.zeros((2, 2)))
     from .orca import orca_half_planes
 
     orca_half_planes(np.array([[0.0, 0.0], [1.0, 0.0]]), np.zeros((2, 2)), 0.2, tau=2.0,

@@ -122,12 +122,13 @@ def test_soft_rows_refuse_a_bad_price(model):
         FastDMPC(model, 1, soft_collision_weight=0.0)
 
 
-def _lexsort_padded(planes, r, m):
+def _lexsort_padded(planes, r, m, key=None):
     """The rows per robot as the fast DMPC padded them before its compiled kernel: numpy's
-    ``lexsort`` by owner, then offset (stable, NaN last), the first ``m`` kept."""
+    ``lexsort`` by owner, then ``key`` (default the offset; stable, NaN last), the first
+    ``m`` kept."""
     owner, normal, offset = (np.asarray(a) for a in planes)
     c, b = np.zeros((r, m, 2)), np.full((r, m), 1.0)
-    order = np.lexsort((offset, owner))
+    order = np.lexsort((offset if key is None else key, owner))
     owner, normal, offset = owner[order], normal[order], offset[order]
     rank = np.arange(len(owner)) - np.searchsorted(owner, np.arange(r))[owner]
     keep = rank < m
@@ -151,6 +152,25 @@ def test_padded_rows_keep_numpys_order(ties):
         got_c, got_b = FastDMPC._padded((owner, normal, offset), r, m)
         np.testing.assert_array_equal(got_c, want_c)
         np.testing.assert_array_equal(got_b, want_b)
+        # Position rows: ranked by the room at the robots' points.
+        at = rng.normal(scale=5.0, size=(r, 2))
+        room = offset - np.einsum("ki,ki->k", normal, at[owner]) if k else offset
+        want_c, want_b = _lexsort_padded((owner, normal, offset), r, m, key=room)
+        got_c, got_b = FastDMPC._padded((owner, normal, offset), r, m, at=at)
+        np.testing.assert_array_equal(got_c, want_c)
+        np.testing.assert_array_equal(got_b, want_b)
+
+
+def test_capped_position_rows_are_those_nearest_the_robot():
+    """A robot at (199, 159) with more rows than the cap keeps the map's right and top
+    edges (0.9 m of room) over far obstacles' rows whose raw offsets are smaller."""
+    p = np.array([[199.0, 159.0]])
+    normal = np.array([[1.0, 0.0], [0.0, 1.0]] + [[-1.0, 0.0]] * 6)
+    offset = np.array([199.9, 159.9] + [-189.0 + j for j in range(6)])   # x >= 189 - j
+    c, b = FastDMPC._padded((np.zeros(8, dtype=int), normal, offset), 1, 3, at=p)
+    np.testing.assert_array_equal(b[0, :2], [199.9, 159.9])      # 0.9 m each: first
+    assert b[0, 2] == -189.0              # then the nearest obstacle's row (10 m of room)
+    np.testing.assert_array_equal(c[0], normal[[0, 1, 2]])
 
 
 @pytest.mark.parametrize("m", [1, 2, 3, 8, 10])
