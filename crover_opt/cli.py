@@ -346,9 +346,11 @@ def _cmd_run(args, argv) -> int:
     m = run.metrics
     dij = "n/a" if m["min_dij_m"] is None else f"{m['min_dij_m']:.3f} m"
     dio = "n/a" if m["min_dio_m"] is None else f"{m['min_dio_m']:.3f} m"
+    exits = m.get("workspace_exits")
+    edge = "" if not exits else f", {exits} robots left the workspace"
     print(f"{scenario.name} ({args.method}): {m['n_robots']} robots, {m['stopped']} after "
           f"{m['macro_steps']} macro steps / {m['sim_time_s']:.1f} s simulated, reached "
-          f"{100 * m['reached_fraction']:.1f}%, min d_ij {dij}, min d_io {dio}, "
+          f"{100 * m['reached_fraction']:.1f}%, min d_ij {dij}, min d_io {dio}{edge}, "
           f"t {m['t_s']:.1f} s (t_p {m['t_p_s']:.1f} s, t_c {m['t_c_s']:.1f} s), "
           f"solver failures {m['solver_failures']}")
     print(f"results: {out}/ (picture: {paths.get('trajectories.png', 'not drawn')})")

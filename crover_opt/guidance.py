@@ -101,14 +101,15 @@ def plan_estimate(step: dict) -> dict:
     return step["estimated"] if "estimated" in step else step["state"]
 
 
-def complete_plan_record(step: GuidedStep, macro_step: int) -> dict:
+def complete_plan_record(step: GuidedStep, macro_step: int, dt: float) -> dict:
     """The step's plan.json entry with every key INTERFACE.md section 4 names, for every
     method: a planner without a swarm GMM of its own (FC, PC, Tube) gets the robots'
     positions at the step's start as its ``estimated`` one-component mixture
-    (:func:`gaussian_record`), the waypoints it sends them to at the step's end as its
-    ``planned`` one, and 0 ``binding_cvar_rows`` (it has no CVaR rows)."""
+    (:func:`gaussian_record`), its waypoints at the step's end (``steps * dt`` seconds in)
+    as its ``planned`` one, and 0 ``binding_cvar_rows`` (it has no CVaR rows)."""
     record = {"macro_step": macro_step, **(step.record or {})}
+    end = min(len(step.waypoints) - 1, int(round(step.steps * dt / step.period)))
     record.setdefault("estimated", gaussian_record(step.waypoints[0]))
-    record.setdefault("planned", gaussian_record(step.waypoints[-1]))
+    record.setdefault("planned", gaussian_record(step.waypoints[end]))
     record.setdefault("binding_cvar_rows", 0)
     return record

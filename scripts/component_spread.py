@@ -1,7 +1,8 @@
 """Does EstGMM's component count follow the swarm's spread or its size?
 
 For the C-ROVER runs of Tables II and III (``results/sweep/runs``) this reads each macro
-step's starting mixture (``plan.json``'s ``state``, EstGMM's estimate from the robots) and
+step's starting mixture (``plan.json``'s ``estimated``, ``state`` in older records: EstGMM's
+estimate from the robots) and
 prints per scenario and swarm size, over the macro steps of the cell's runs: the mixture's
 RMS spread ``sqrt(trace(Sigma_total))`` (the mixture's total covariance: within and between
 components), the mean component count K, the share of macro steps with K >= 6, and where

@@ -141,7 +141,7 @@ class Tally:
         self.t_p += guided.t_plan
         self.t_c += guided.t_waypoints
         self.control_times["apf"] += guided.t_waypoints
-        self.plans.append({**complete_plan_record(guided, self.macro_steps),
+        self.plans.append({**complete_plan_record(guided, self.macro_steps, dt),
                            "sim_time_s": self.control_steps * dt,
                            "control_step": self.control_steps,
                            "estimation_time_s": self.last_est})

@@ -29,7 +29,8 @@ warm_up(model)
 
 
 def fresh():
-    ctl = SwarmController(model, n, guidance.obstacles, config=control)
+    ctl = SwarmController(model, n, guidance.obstacles, config=control,
+                          workspace=scenario.workspace.bounds)
     for k, v in cap["state"].items():
         setattr(ctl, k, copy.deepcopy(v))
     for k, v in cap["fast"].items():

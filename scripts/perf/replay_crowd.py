@@ -62,7 +62,8 @@ if args.only in (None, "step") and steps:
         cap = _load(path)
         best = None
         for _ in range(args.reps):
-            ctl = SwarmController(model, n, guidance.obstacles, config=control)
+            ctl = SwarmController(model, n, guidance.obstacles, config=control,
+                                  workspace=scenario.workspace.bounds)
             for k, v in cap["state"].items():
                 setattr(ctl, k, copy.deepcopy(v))
             for k, v in cap["fast"].items():

@@ -117,3 +117,21 @@ def test_assignment_fallbacks_reach_the_record_and_the_failures(monkeypatch):
     assert forced.record["assignment_fallbacks"] == len(splits) > 0
     assert forced.failures == normal.failures + len(splits)
     np.testing.assert_allclose(forced.waypoints, normal.waypoints, atol=1e-9)
+
+
+def test_a_plan_record_is_completed_for_planners_without_a_gmm():
+    """complete_plan_record: no record (PC) gets the robots at the step's start as its
+    estimate and its waypoints at the step's end (steps * dt in, not the last waypoint,
+    which lies a horizon beyond) as its plan; a record's own keys are kept."""
+    from crover_opt.guidance import GuidedStep, complete_plan_record
+
+    s = np.arange(9, dtype=float)                       # waypoints every 0.5 s, 4 s
+    waypoints = np.stack([np.c_[s, s + 1.0], np.c_[s + 2.0, s + 5.0]], axis=1)  # (9, 2, 2)
+    step = GuidedStep(waypoints, steps=10, period=0.5, record=None, failures=0,
+                      t_plan=0.0, t_waypoints=0.0)
+    record = complete_plan_record(step, 3, dt=0.1)       # the step ends 1 s in: s = 2
+    assert record["macro_step"] == 3 and record["binding_cvar_rows"] == 0
+    np.testing.assert_allclose(record["estimated"]["means"], [[1.0, 3.0]])
+    np.testing.assert_allclose(record["planned"]["means"], [[3.0, 5.0]])
+    own = GuidedStep(waypoints, 10, 0.5, {"macro_step": 3, "planned": "mine"}, 0, 0.0, 0.0)
+    assert complete_plan_record(own, 3, dt=0.1)["planned"] == "mine"

@@ -34,7 +34,7 @@ def test_metrics_count_the_robots_that_left():
     x = np.zeros((3, 3, 2))
     x[:, 0] = [5, 5]                                   # stays in the middle
     x[:, 1] = [[5, 9.5], [5, 9.8], [5, 9.95]]          # its disc crosses y = 10 at 9.8
-    x[:, 2] = [[0.5, 5], [0.2, 5], [0.3, 5]]           # 0.1 m clear at worst
+    x[:, 2] = [[0.5, 5], [0.2, 5], [0.3, 5]]           # touches x = 0 (clearance 0): in
     m = trajectory_metrics(x, 0.1, 0.2, [], target, 3.0, workspace=(0, 10, 0, 10))
     assert m["workspace_exits"] == 1
     assert m["min_diw_m"] == pytest.approx(10 - 9.95 - 0.2)
