@@ -10,6 +10,11 @@ For each finished run under ``DIR/runs`` whose ``metrics.json`` the revision als
 compares metrics.json without its timing and provenance keys, and plan.json without its
 timings (``bit_identity.untimed``), and prints the runs that differ with the
 keys that differ.
+
+With ``--motion`` it compares instead the robots' motion: each re-made run's
+``trajectories.npz`` against the one ``crover reproduce --rerun-stale`` moved aside
+(``DIR/stale/<run>@<the old record's commit>/``), and prints which runs moved the same
+(bit for bit) and, for the others, the first row at which they part.
 """
 
 from __future__ import annotations
@@ -63,16 +68,49 @@ def compare(sweep_dir: Path, rev: str) -> tuple[int, int, list[str]]:
     return compared, identical, lines
 
 
+def compare_motion(sweep_dir: Path, rev: str) -> tuple[int, int, list[str]]:
+    """Return (compared, identical, lines): the runs whose motion equals the old one's."""
+    import numpy as np
+
+    compared = identical = 0
+    lines = []
+    for run in sorted((sweep_dir / "runs").iterdir()):
+        old_metrics = _at_revision(rev, run / "metrics.json")
+        new_path = run / "trajectories.npz"
+        if old_metrics is None or not new_path.is_file() or not old_metrics.get("git_commit"):
+            continue
+        old_path = sweep_dir / "stale" / f"{run.name}@{old_metrics['git_commit'][:7]}" / \
+            "trajectories.npz"
+        if not old_path.is_file():
+            continue
+        with np.load(new_path) as new, np.load(old_path) as old:
+            a, b = new["positions"], old["positions"]
+        compared += 1
+        rows = min(len(a), len(b))
+        apart = np.flatnonzero(np.any(a[:rows] != b[:rows], axis=(1, 2)))
+        if len(a) == len(b) and not len(apart):
+            identical += 1
+        else:
+            first = int(apart[0]) if len(apart) else rows
+            lines.append(f"{run.name}: parts at row {first} of {len(b)} (now {len(a)} rows)")
+    return compared, identical, lines
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sweep_dir", type=Path)
     parser.add_argument("--rev", default="HEAD", help="the revision holding the old records")
+    parser.add_argument("--motion", action="store_true",
+                        help="compare the trajectories with the stale runs' instead")
     args = parser.parse_args(argv)
-    compared, identical, lines = compare(args.sweep_dir, args.rev)
+    if args.motion:
+        compared, identical, lines = compare_motion(args.sweep_dir, args.rev)
+    else:
+        compared, identical, lines = compare(args.sweep_dir, args.rev)
     for line in lines:
         print(line)
-    print(f"{compared} runs compared, {identical} identical but timings and provenance, "
-          f"{compared - identical} differ")
+    what = "the same motion" if args.motion else "identical but timings and provenance"
+    print(f"{compared} runs compared, {identical} {what}, {compared - identical} differ")
     return 0 if compared == identical else 1
 
 
