@@ -24,47 +24,62 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
 
+def _numbers(text: str, form: str) -> list[float]:
+    """``text`` as the colon-separated numbers ``form`` names (e.g. ``X:Y0:Y1``)."""
+    values = text.split(":")
+    try:
+        if len(values) != form.count(":") + 1:
+            raise ValueError
+        return [float(v) for v in values]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {form} (metres), got {text!r}") from None
+
+
+class _FromText:
+    """A box or a cut given on the command line as colon-separated numbers."""
+
+    FORM: ClassVar[str]          # e.g. "X:Y0:Y1"
+    RULE: ClassVar[str]          # what the numbers must satisfy, in words
+
+    @classmethod
+    def parse(cls, text: str):
+        value = cls(*_numbers(text, cls.FORM))
+        if not value.valid():
+            raise argparse.ArgumentTypeError(f"{cls.FORM} needs {cls.RULE}, got {text!r}")
+        return value
+
+
 @dataclass(frozen=True)
-class Cut:
+class Cut(_FromText):
     x: float
     y0: float
     y1: float
+    FORM: ClassVar[str] = "X:Y0:Y1"
+    RULE: ClassVar[str] = "Y0 < Y1"
 
-    @classmethod
-    def parse(cls, text: str) -> Cut:
-        try:
-            x, y0, y1 = (float(v) for v in text.split(":"))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"a cut is X:Y0:Y1 (metres), got {text!r}") from None
-        if not y0 < y1:
-            raise argparse.ArgumentTypeError(f"a cut needs Y0 < Y1, got {text!r}")
-        return cls(x, y0, y1)
+    def valid(self) -> bool:
+        return self.y0 < self.y1
 
     def label(self) -> str:
         return f"x = {self.x:g} m, {self.y0:g} <= y < {self.y1:g} m"
 
 
 @dataclass(frozen=True)
-class Region:
+class Region(_FromText):
     x0: float
     x1: float
     y0: float
     y1: float
+    FORM: ClassVar[str] = "X0:X1:Y0:Y1"
+    RULE: ClassVar[str] = "X0 < X1 and Y0 < Y1"
 
-    @classmethod
-    def parse(cls, text: str) -> Region:
-        try:
-            x0, x1, y0, y1 = (float(v) for v in text.split(":"))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"a region is X0:X1:Y0:Y1 (metres), got "
-                                             f"{text!r}") from None
-        if not (x0 < x1 and y0 < y1):
-            raise argparse.ArgumentTypeError(f"a region needs X0 < X1 and Y0 < Y1, got {text!r}")
-        return cls(x0, x1, y0, y1)
+    def valid(self) -> bool:
+        return self.x0 < self.x1 and self.y0 < self.y1
 
 
 def region_crowd(positions: np.ndarray, dt: float, radius: float, region: Region, times,

@@ -69,3 +69,11 @@ def test_region_crowd_of_a_moving_lattice():
     waiting[:, :10] = True
     assert region_crowd(x, 0.1, 0.12, Region(-1.0, 20.0, -1.0, 20.0), [2.0],
                         waiting)[0]["robots"] == 10
+
+
+@pytest.mark.parametrize("text", ["1:2:3", "1:2:3:4:5", "0:1:a:2", "1:0:0:1", "0:1:1:0"])
+def test_bad_regions_are_refused(text):
+    from scripts.corridor_flow import Region
+
+    with pytest.raises(argparse.ArgumentTypeError):
+        Region.parse(text)
