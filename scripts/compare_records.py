@@ -11,6 +11,9 @@ compares metrics.json without its timing and provenance keys, and plan.json with
 timings (``bit_identity.untimed``), and prints the runs that differ with the
 keys that differ.
 
+With ``--values KEY ...`` it prints, per run, the old and new value of each metrics.json key
+and, for the numeric ones, the range of the changes over the runs.
+
 With ``--motion`` it compares instead the robots' motion: each re-made run's
 ``trajectories.npz`` against the one ``crover reproduce --rerun-stale`` moved aside
 (``DIR/stale/<run>@<the old record's commit>/``), and prints which runs moved the same
@@ -96,13 +99,55 @@ def compare_motion(sweep_dir: Path, rev: str) -> tuple[int, int, list[str]]:
     return compared, identical, lines
 
 
+def compare_values(sweep_dir: Path, rev: str, keys) -> list[str]:
+    """Markdown rows ``run | old -> new ...`` and a last row with each numeric key's range
+    of ``new - old`` over the runs (``flips`` for booleans: how many changed)."""
+    lines, changes = [], {k: [] for k in keys}
+    for run in sorted((sweep_dir / "runs").iterdir()):
+        old = _at_revision(rev, run / "metrics.json")
+        if old is None or not (run / "metrics.json").is_file():
+            continue
+        new = json.loads((run / "metrics.json").read_text())
+        cells = []
+        for k in keys:
+            a, b = old.get(k), new.get(k)
+            cells.append(f"{_short(a)} -> {_short(b)}")
+            if isinstance(a, bool) or isinstance(b, bool):
+                changes[k].append(a != b)
+            elif isinstance(a, (int, float)) and isinstance(b, (int, float)):
+                changes[k].append(b - a)
+        lines.append(f"| {run.name} | " + " | ".join(cells) + " |")
+    summary = []
+    for d in changes.values():
+        if d and all(isinstance(v, bool) for v in d):
+            summary.append(f"{sum(d)} flips")
+        elif d:
+            summary.append(f"{min(d):+.3g} to {max(d):+.3g}")
+        else:
+            summary.append("")
+    lines.append(f"| change over {len(lines)} runs | " + " | ".join(summary) + " |")
+    return lines
+
+
+def _short(v):
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sweep_dir", type=Path)
     parser.add_argument("--rev", default="HEAD", help="the revision holding the old records")
     parser.add_argument("--motion", action="store_true",
                         help="compare the trajectories with the stale runs' instead")
+    parser.add_argument("--values", nargs="+", metavar="KEY",
+                        help="print these metrics.json keys, old -> new, per run")
     args = parser.parse_args(argv)
+    if args.values:
+        print("| run | " + " | ".join(args.values) + " |")
+        print("|---|" + "---|" * len(args.values))
+        for line in compare_values(args.sweep_dir, args.rev, args.values):
+            print(line)
+        return 0
     if args.motion:
         compared, identical, lines = compare_motion(args.sweep_dir, args.rev)
     else:

@@ -28,3 +28,18 @@ def test_motion_compared_with_the_stale_runs(tmp_path, monkeypatch):
     assert (compared, identical) == (3, 1)
     assert sorted(lines) == ["longer: parts at row 20 of 20 (now 21 rows)",
                              "moved: parts at row 7 of 20 (now 20 rows)"]
+
+
+def test_values_old_and_new_with_their_range(tmp_path, monkeypatch):
+    import json
+
+    old = {"a": {"success": True, "D_mean_m": 10.0}, "b": {"success": True, "D_mean_m": 12.0}}
+    new = {"a": {"success": True, "D_mean_m": 10.5}, "b": {"success": False, "D_mean_m": 11.0}}
+    for name, m in new.items():
+        (tmp_path / "runs" / name).mkdir(parents=True)
+        (tmp_path / "runs" / name / "metrics.json").write_text(json.dumps(m))
+    monkeypatch.setattr(compare_records, "_at_revision",
+                        lambda rev, path: old[path.parent.name])
+    lines = compare_records.compare_values(tmp_path, "HEAD", ["success", "D_mean_m"])
+    assert lines == ["| a | True -> True | 10 -> 10.5 |", "| b | True -> False | 12 -> 11 |",
+                     "| change over 2 runs | 1 flips | -1 to +0.5 |"]
