@@ -26,9 +26,9 @@ def exits(folder: Path) -> dict:
     bounds = load_scenario(metrics["scenario"], robots=2).workspace.bounds
     with np.load(folder / "trajectories.npz") as data:
         x, radius = data["positions"], float(data["radius"])
-    per_robot = workspace_clearance_per_robot(x, radius, bounds)
-    # Robot-rows with the disc (partly) outside: the same clearance row by row.
-    rows = workspace_clearance_per_robot(x.reshape(1, -1, 2), radius, bounds)
+    # Every robot-row's clearance once (as one row of T * N robots), then each robot's least.
+    rows = workspace_clearance_per_robot(x.reshape(1, -1, 2), radius, bounds).reshape(x.shape[:2])
+    per_robot = rows.min(axis=0)
     return {"run": folder.name, "method": metrics.get("method"), "robots": len(per_robot),
             "exits": int((per_robot < 0).sum()), "farthest_m": float(max(0.0, -per_robot.min())),
             "rows_outside": float((rows < 0).mean())}
