@@ -32,12 +32,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from crover_opt.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # scripts/ as a package
-from scripts.where_clearance_is_lost import clearance_moments  # noqa: E402
+from scripts.where_clearance_is_lost import clearance_moments, crowding  # noqa: E402
 
 SMALL_ALPHA, LARGE_ALPHA = "0.05", "0.3"
 
@@ -55,24 +54,13 @@ def binding_steps(steps: list[dict]) -> set[int]:
     return {s["macro_step"] for s in steps if s.get("binding_cvar_rows")}
 
 
-def neighbours_at(positions: np.ndarray, rows: np.ndarray, reach: float) -> np.ndarray:
-    """Per robot i: robots within ``reach`` of robot i at control step ``rows[i]``."""
-    count = np.zeros(len(rows), dtype=int)
-    for row in np.unique(rows):
-        robots = np.nonzero(rows == row)[0]
-        tree = cKDTree(positions[row])
-        count[robots] = [len(tree.query_ball_point(positions[row, i], reach)) - 1
-                         for i in robots]
-    return count
-
-
 def analyse_run(folder: Path, obstacles, reach: float) -> dict:
     """Closest-approach statistics of one run folder."""
     with np.load(folder / "trajectories.npz") as data:
         positions = np.asarray(data["positions"], dtype=float)
         radius = float(data["radius"])
     rows, clearance, _ = clearance_moments(positions, radius, obstacles, gap=0.0)
-    crowd = neighbours_at(positions, rows, reach)
+    crowd = crowding(positions, rows, reach)
     q25 = float(np.quantile(clearance, 0.25))
     low = clearance <= q25
     return {"q25": q25, "neighbours": float(crowd.mean()),

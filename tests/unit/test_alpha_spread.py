@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from scripts.alpha_spread import binding_steps, compare, markdown, neighbours_at, planned_components
+from scripts.alpha_spread import binding_steps, compare, markdown, planned_components
+from scripts.where_clearance_is_lost import crowding
 
 
 def _step(k, weights, binding=0):
@@ -25,11 +26,11 @@ def test_planned_components_and_binding_steps():
     assert np.isnan(planned_components(steps, set(), 1e-3))
 
 
-def test_neighbours_at_against_brute_force():
+def test_neighbour_counts_against_brute_force():
     rng = np.random.default_rng(4)
     positions = rng.uniform(0, 5, size=(6, 40, 2))
     rows = rng.integers(0, 6, size=40)
-    got = neighbours_at(positions, rows, 1.0)
+    got = crowding(positions, rows, 1.0)
     for i, row in enumerate(rows):
         d = np.linalg.norm(positions[row] - positions[row, i], axis=1)
         assert got[i] == np.sum(d <= 1.0) - 1
