@@ -135,3 +135,65 @@ def test_a_plan_record_is_completed_for_planners_without_a_gmm():
     np.testing.assert_allclose(record["planned"]["means"], [[3.0, 5.0]])
     own = GuidedStep(waypoints, 10, 0.5, {"macro_step": 3, "planned": "mine"}, 0, 0.0, 0.0)
     assert complete_plan_record(own, 3, dt=0.1)["planned"] == "mine"
+
+
+def _two_components():
+    from crover_opt.gmm import GaussianMixture
+    return GaussianMixture(np.array([0.5, 0.5]), np.array([[0.0, 0.0], [20.0, 0.0]]),
+                           np.array([[[4.0, 1.0], [1.0, 2.0]], [[1.0, 0.0], [0.0, 9.0]]]))
+
+
+def test_hold_in_target_against_brute_force():
+    from crover_opt.macro.guidance import hold_in_target
+    target = _two_components()
+    rng = np.random.default_rng(5)
+    points = rng.uniform([-15, -15], [35, 15], size=(3, 200, 2))
+    held, moved = hold_in_target(points, target, 2.5)
+    assert held.shape == points.shape and moved.shape == points.shape[:2]
+    for p, q, was_moved in zip(points.reshape(-1, 2), held.reshape(-1, 2), moved.ravel(),
+                               strict=True):
+        d = [np.sqrt((p - m) @ np.linalg.solve(c, p - m))
+             for m, c in zip(target.means, target.covariances, strict=True)]
+        assert was_moved == (min(d) > 2.5)
+        if not was_moved:
+            assert np.array_equal(q, p)
+            continue
+        j = int(np.argmin(d))
+        m, c = target.means[j], target.covariances[j]
+        assert np.sqrt((q - m) @ np.linalg.solve(c, q - m)) == pytest.approx(2.5)
+        ray, new = p - m, q - m
+        assert ray[0] * new[1] - ray[1] * new[0] == pytest.approx(0.0, abs=1e-9)
+        assert ray @ new > 0
+
+
+def test_robots_that_have_reached_the_target_are_held_in_it():
+    from types import SimpleNamespace
+    target = _two_components()
+    guidance = GMMGuidance.__new__(GMMGuidance)
+    guidance.config = GuidanceConfig()                 # hold_margin 0.5
+    guidance.planner = SimpleNamespace(swarm=SimpleNamespace(target=target,
+                                                             reach_mahalanobis=3.0))
+    guidance._reached = None
+    # robot 0 inside (at a mean), robot 1 far outside; both are sent 30 m up
+    p_now = np.array([[0.0, 0.0], [50.0, 0.0]])
+    waypoints = p_now[None] + np.linspace(0, 1, 4)[:, None, None] * np.array([0.0, 30.0])
+    original = waypoints.copy()
+    assert guidance._hold_arrived(p_now, waypoints) == 1
+    assert np.array_equal(waypoints[0], original[0])           # x_ref(0): the positions
+    assert np.array_equal(waypoints[:, 1], original[:, 1])     # not arrived: untouched
+    maha = target.mahalanobis(waypoints[1:, 0]).min(axis=1)
+    assert np.all(maha <= 2.5 + 1e-12)
+    # robot 0, pushed out of the area since, is still held; robot 1 is not
+    p_later = np.array([[0.0, 5.0], [50.0, 0.0]])
+    waypoints = p_later[None] + np.linspace(0, 1, 4)[:, None, None] * np.array([0.0, 30.0])
+    assert guidance._hold_arrived(p_later, waypoints) == 1
+    assert np.all(target.mahalanobis(waypoints[1:, 0]).min(axis=1) <= 2.5 + 1e-12)
+    guidance.config = GuidanceConfig(hold_margin=None)
+    waypoints = original.copy()
+    assert guidance._hold_arrived(p_now, waypoints) == 0 and np.array_equal(waypoints, original)
+
+
+def test_hold_margin_is_validated():
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="hold_margin"):
+            GuidanceConfig(hold_margin=bad)
