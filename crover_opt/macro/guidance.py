@@ -23,13 +23,12 @@ import numpy as np
 from ..gmm import GaussianMixture, interpolate_mixtures, w2_mixture
 from ..guidance import GuidedStep
 from ..micro.apf import APFConfig, apf_waypoints, transport_targets
-from ..sim.metrics import arrived
 from .estimation import initial_gmm
 from .planner import MacroPlanner
 from .transport import congested_cost_to_go, segments_clear, straggler_paths
 
 __all__ = ["GuidanceConfig", "GMMGuidance", "apf_config_for", "first_transport",
-           "hold_in_target", "plan_transport", "crover_guidance", "kappa0_guidance"]
+           "plan_transport", "crover_guidance", "kappa0_guidance"]
 
 # Share of the top speed a straggler's graph path is laid out for (the DMPC needs a little
 # slack to catch up after turning).
@@ -44,13 +43,6 @@ class GuidanceConfig:
     straggler_mahalanobis : robots farther than this from every component of p_k follow
         the transport graph on their own
     route_blocked : robots whose straight transport crosses an obstacle follow it too
-    hold_margin : a robot that has reached the target area (Mahalanobis distance at most
-        ``reach`` from a target component) keeps its waypoints within ``reach -
-        hold_margin`` of the nearest one (:func:`hold_in_target`): the planned mixture
-        meets the target only in W2, and its GCs across the area's rim would draw arrived
-        robots back out of it (scenario1, 10,000 robots: every robot had arrived by 599.2 s
-        and the run ended at 715.5 s, its last 30 robots leaving and re-entering at the
-        rim; ``docs/scaling.md``, session 37); None: not held
     path_clearance : robot radii a robot's path keeps from obstacles, or, where it is
         nearer already, the robot's own clearance
         (:func:`~crover_opt.macro.transport.segments_clear`): a straight transport that
@@ -66,37 +58,12 @@ class GuidanceConfig:
     straggler_mahalanobis: float = 3.0
     route_blocked: bool = True
     path_clearance: float = 12.0
-    hold_margin: float | None = 0.5
     apf: APFConfig | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.path_clearance) and self.path_clearance >= 0):
             raise ValueError(f"path_clearance must be finite and >= 0, got "
                              f"{self.path_clearance}")
-        if self.hold_margin is not None and not (np.isfinite(self.hold_margin)
-                                                 and self.hold_margin >= 0):
-            raise ValueError(f"hold_margin must be None or finite and >= 0, got "
-                             f"{self.hold_margin}")
-
-
-def hold_in_target(points, target: GaussianMixture, radius: float) -> tuple[np.ndarray,
-                                                                           np.ndarray]:
-    """``points`` (..., 2) with those farther than Mahalanobis ``radius`` from every
-    component of ``target`` moved onto the ellipse of that radius of the nearest one (by
-    Mahalanobis distance), along the ray from its mean; and the mask of the points moved.
-    The moved points lie at Mahalanobis distance ``radius`` of that component, so within
-    ``radius`` of the target."""
-    x = np.asarray(points, dtype=float)
-    flat = x.reshape(-1, 2)
-    maha = target.mahalanobis(flat)                                   # (n, K)
-    nearest = np.argmin(maha, axis=1)
-    m = maha[np.arange(len(flat)), nearest]
-    out = m > radius
-    held = flat.copy()
-    if np.any(out):
-        mu = target.means[nearest[out]]
-        held[out] = mu + (flat[out] - mu) * (radius / m[out])[:, None]
-    return held.reshape(x.shape), out.reshape(x.shape[:-1])
 
 
 def apf_config_for(grid_spacing: float, radius: float) -> APFConfig:
@@ -159,7 +126,6 @@ class GMMGuidance:
         self.apf = self.config.apf or apf_config_for(planner.settings.grid_spacing,
                                                      model.radius)
         self.state: GaussianMixture | None = None
-        self._reached: np.ndarray | None = None   # robots that have been in the target area
         self._planned = None
         self._result = None
         self._final = False
@@ -210,12 +176,10 @@ class GMMGuidance:
                                                 to_go=to_go, clearance=clearance)
         waypoints = apf_waypoints(p_now, mixtures, model.radius, self.obstacles, self.apf,
                                   carrier=carrier)
-        held = self._hold_arrived(p_now, waypoints)
         t_waypoints = time.perf_counter() - t0
         record = {"macro_step": macro_step, "estimated": state.to_dict(),
                   "planned": planned.to_dict(),
                   "stragglers": int(stray.sum()), "blocked": int(blocked.sum()),
-                  "held": held,
                   "assignment_fallbacks": counts["assignment_fallbacks"],
                   "binding_cvar_rows": result.binding_rows,
                   "optigmm": {"status": result.status, "iterations": result.iterations,
@@ -227,24 +191,6 @@ class GMMGuidance:
         failures = int(result.failures) + counts["assignment_fallbacks"]
         return GuidedStep(waypoints, steps, period, record, failures, t_plan,
                           t_waypoints)
-
-    def _hold_arrived(self, p_now, waypoints) -> int:
-        """Keep the waypoints of the robots that have reached the target area inside it
-        (``GuidanceConfig.hold_margin``), in place; the number of robots held."""
-        margin = self.config.hold_margin
-        if margin is None:
-            return 0
-        swarm = self.planner.swarm
-        reach = swarm.reach_mahalanobis
-        inside = arrived(p_now, swarm.target, reach)
-        self._reached = inside if self._reached is None else self._reached | inside
-        robots = np.nonzero(self._reached)[0]
-        if len(robots) == 0:
-            return 0
-        kept, moved = hold_in_target(waypoints[1:, robots], swarm.target,
-                                     max(reach - margin, 0.0))
-        waypoints[1:, robots] = kept
-        return int(moved.any(axis=0).sum())
 
     def observe(self, positions) -> int:                              # line 10: EstGMM
         planned = self._planned if self._final else self.planner.next_state(self._result)
