@@ -1,0 +1,77 @@
+"""What ends a run after its robots have arrived: first arrivals against robots leaving again.
+
+A run succeeds when every robot is in the target area at the same control step
+(``reached_fraction`` of the last row).  This reads a run's ``trajectories.npz`` and tells
+apart the two things that can set that moment: the last robot's *first* arrival, and robots
+that arrived and then left the area again (``D_mean_m`` and ``t_dest_s`` count motion until
+the first arrival only)::
+
+    .venv/bin/python scripts/arrival_tail.py RUN [--at 500 550 600] [--after 600]
+
+prints the last first arrival and its quantiles, the robots first arrived by each ``--at``
+time, the robots in the area at the end, and the robots that entered the area at or after
+``--after`` seconds and left it again (with the Mahalanobis distances at which they left).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from crover_opt.scenario import load_scenario
+from crover_opt.sim.metrics import first_arrival, inside_target
+
+
+def leavers(inside: np.ndarray, after_row: int = 0) -> np.ndarray:
+    """Robots in the area at some row ``>= after_row`` and outside it at a later row;
+    ``inside`` is ``(T + 1, N)`` (:func:`crover_opt.sim.metrics.inside_target`)."""
+    part = inside[after_row:]
+    entered = np.logical_or.accumulate(part, axis=0)
+    return np.nonzero((entered & ~part).any(axis=0))[0]
+
+
+def analyse(positions, dt: float, target, reach: float, at, after: float) -> dict:
+    inside = inside_target(positions, target, reach)
+    first = first_arrival(positions, target, reach, inside=inside) * dt
+    ever = inside.any(axis=0)
+    left = leavers(inside, int(round(after / dt)))
+    exits = []
+    for i in left:
+        row = int(round(after / dt))
+        seen = np.logical_or.accumulate(inside[row:, i])
+        out = row + int(np.argmax(seen & ~inside[row:, i]))
+        exits.append(float(target.mahalanobis(positions[out, i][None]).min()))
+    return {"robots": int(positions.shape[1]), "rows": int(positions.shape[0]),
+            "end_s": (positions.shape[0] - 1) * dt,
+            "never_arrived": int((~ever).sum()),
+            "last_first_arrival_s": float(first[ever].max()) if ever.any() else None,
+            "first_arrival_quantiles_s": {q: float(np.quantile(first[ever], q))
+                                          for q in (0.99, 0.999)} if ever.any() else {},
+            "first_arrived_by": {float(t): int((ever & (first <= t)).sum()) for t in at},
+            "inside_at_end": int(inside[-1].sum()),
+            "left_after": float(after), "leavers": int(len(left)),
+            "leaving_mahalanobis_median": float(np.median(exits)) if exits else None}
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path, help="a run folder with metrics.json and trajectories.npz")
+    ap.add_argument("--at", type=float, nargs="*", default=[])
+    ap.add_argument("--after", type=float, default=0.0,
+                    help="count robots that entered at or after this time and left again")
+    args = ap.parse_args(argv)
+    metrics = json.loads((args.run / "metrics.json").read_text())
+    scenario = load_scenario(metrics["scenario"], robots=metrics["n_robots"])
+    with np.load(args.run / "trajectories.npz") as data:
+        positions = np.asarray(data["positions"], dtype=float)
+        dt = float(data["dt"])
+    result = analyse(positions, dt, scenario.swarm.target,
+                     scenario.swarm.reach_mahalanobis, args.at, args.after)
+    print(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
