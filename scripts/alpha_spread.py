@@ -67,12 +67,15 @@ def analyse_run(folder: Path, obstacles, reach: float) -> dict:
             "neighbours_low": float(crowd[low].mean())}
 
 
-def _pairs(runs: Path, robots: int) -> dict[str, dict[str, Path]]:
+def seed_pairs(runs: Path, robots: int, need: str = "trajectories.npz"
+               ) -> dict[str, dict[str, Path]]:
+    """scenario2's C-ROVER run folders under ``runs`` by seed and alpha (``{seed: {alpha:
+    folder}}``), for the seeds run at both alphas whose folders hold the file ``need``."""
     pattern = re.compile(rf"scenario2-crover-n{robots}-a(?P<alpha>[0-9.]+)(?:-s(?P<seed>\d+))?$")
     pairs: dict[str, dict[str, Path]] = {}
     for folder in sorted(runs.iterdir()):
         m = pattern.match(folder.name)
-        if m and (folder / "trajectories.npz").is_file():
+        if m and (folder / need).is_file():
             pairs.setdefault(m["seed"] or "file", {})[m["alpha"]] = folder
     return {seed: p for seed, p in pairs.items() if {SMALL_ALPHA, LARGE_ALPHA} <= set(p)}
 
@@ -81,7 +84,7 @@ def compare(runs: Path, robots: int, reach: float, min_weight: float) -> list[di
     """One row per seed with both alphas' runs on disk."""
     obstacles = load_scenario("scenario2").obstacles
     rows = []
-    for seed, pair in _pairs(runs, robots).items():
+    for seed, pair in seed_pairs(runs, robots).items():
         plans = {a: json.loads((pair[a] / "plan.json").read_text())["macro_steps"]
                  for a in (SMALL_ALPHA, LARGE_ALPHA)}
         bound = binding_steps(plans[SMALL_ALPHA])

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -35,6 +34,9 @@ import numpy as np
 
 from crover_opt.risk import gaussian_cvar, gmm_cvar, risk_components
 from crover_opt.scenario import load_scenario
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # scripts/ as a package
+from scripts.alpha_spread import seed_pairs  # noqa: E402
 
 SMALL_ALPHA, LARGE_ALPHA = "0.05", "0.3"
 RISK_ALPHA = 0.05
@@ -123,16 +125,6 @@ def weight_shift(small: dict, large: dict, pieces, alpha: float = RISK_ALPHA) ->
     return out
 
 
-def _pairs(runs: Path, robots: int) -> dict[str, dict[str, Path]]:
-    pattern = re.compile(rf"scenario2-crover-n{robots}-a(?P<alpha>[0-9.]+)(?:-s(?P<seed>\d+))?$")
-    pairs: dict[str, dict[str, Path]] = {}
-    for folder in sorted(runs.iterdir()):
-        m = pattern.match(folder.name)
-        if m and (folder / "plan.json").is_file():
-            pairs.setdefault(m["seed"] or "file", {})[m["alpha"]] = folder
-    return {seed: p for seed, p in pairs.items() if {SMALL_ALPHA, LARGE_ALPHA} <= set(p)}
-
-
 def compare_seed(plans: dict[str, list[dict]], pieces, spacing: float,
                  min_weight: float) -> dict | None:
     """One seed's row: the quantities averaged over the alpha-0.05 run's binding steps that
@@ -167,7 +159,7 @@ def compare(runs: Path, robots: int, min_weight: float) -> list[dict]:
     scenario = load_scenario("scenario2")
     pieces, spacing = scenario.convex_obstacles, float(scenario.planner.grid_spacing)
     rows = []
-    for seed, pair in _pairs(runs, robots).items():
+    for seed, pair in seed_pairs(runs, robots, "plan.json").items():
         plans = {a: json.loads((pair[a] / "plan.json").read_text())["macro_steps"]
                  for a in (SMALL_ALPHA, LARGE_ALPHA)}
         row = compare_seed(plans, pieces, spacing, min_weight)
