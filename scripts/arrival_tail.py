@@ -9,8 +9,10 @@ the first arrival only)::
     .venv/bin/python scripts/arrival_tail.py RUN [--at 500 550 600] [--after 600]
 
 prints the last first arrival and its quantiles, the robots first arrived by each ``--at``
-time, the robots in the area at the end, and the robots that entered the area at or after
-``--after`` seconds and left it again (with the Mahalanobis distances at which they left).
+time, the robots in the area at the end, the robots that entered the area at or after
+``--after`` seconds and left it again (with the Mahalanobis distances at which they left),
+and per target component where robots leave the area and where the last tenth of the
+first arrivals enter it (the angle about the component's mean).
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ def analyse(positions, dt: float, target, reach: float, at, after: float) -> dic
         seen = np.logical_or.accumulate(inside[row:, i])
         out = row + int(np.argmax(seen & ~inside[row:, i]))
         exits.append(float(target.mahalanobis(positions[out, i][None]).min()))
+    sides = by_component(positions, inside, first / dt, target)
     return {"robots": int(positions.shape[1]), "rows": int(positions.shape[0]),
             "end_s": (positions.shape[0] - 1) * dt,
             "never_arrived": int((~ever).sum()),
@@ -53,7 +56,37 @@ def analyse(positions, dt: float, target, reach: float, at, after: float) -> dic
             "first_arrived_by": {float(t): int((ever & (first <= t)).sum()) for t in at},
             "inside_at_end": int(inside[-1].sum()),
             "left_after": float(after), "leavers": int(len(left)),
-            "leaving_mahalanobis_median": float(np.median(exits)) if exits else None}
+            "leaving_mahalanobis_median": float(np.median(exits)) if exits else None,
+            **sides}
+
+
+def _angles(points, target) -> tuple[np.ndarray, np.ndarray]:
+    """Each point's nearest target component (Mahalanobis) and its angle about that
+    component's mean, degrees (0: +x, 90: +y)."""
+    k = np.argmin(target.mahalanobis(points), axis=1)
+    d = points - target.means[k]
+    return k, np.degrees(np.arctan2(d[:, 1], d[:, 0]))
+
+
+def by_component(positions, inside, first_rows, target, late_share: float = 0.1) -> dict:
+    """Where robots leave the area and where the last ``late_share`` of first arrivals
+    enter it: per target component, the count and the median angle about its mean of the
+    exits (a row in the area followed by one outside) and of those first entries."""
+    was_in, out_next = inside[:-1], ~inside[1:]
+    rows, robots = np.nonzero(was_in & out_next)
+    exits = positions[rows + 1, robots]
+    first_rows = np.asarray(first_rows).astype(int)
+    ever = inside.any(axis=0)
+    cut = np.quantile(first_rows[ever], 1 - late_share) if ever.any() else np.inf
+    late = np.nonzero(ever & (first_rows >= cut))[0]
+    entries = positions[first_rows[late], late]
+    out = {}
+    for name, points in (("exits_by_component", exits), ("late_entries_by_component", entries)):
+        k, angle = _angles(points.reshape(-1, 2), target)
+        out[name] = [{"mean": target.means[j].tolist(), "count": int((k == j).sum()),
+                      "angle_median_deg": float(np.median(angle[k == j])) if (k == j).any()
+                      else None} for j in range(target.n_components)]
+    return out
 
 
 def main(argv=None) -> None:

@@ -36,3 +36,7 @@ def test_analyse_tells_first_arrivals_from_leaving():
     assert got["leavers"] == 1
     assert got["leaving_mahalanobis_median"] == pytest.approx(3.5)
     assert analyse(positions, 1.0, target, 3.0, at=[], after=9.0)["leavers"] == 0
+    sides = got["exits_by_component"]
+    assert sides == [{"mean": [0.0, 0.0], "count": 1, "angle_median_deg": 0.0}]
+    late = got["late_entries_by_component"][0]
+    assert late["count"] >= 1 and late["angle_median_deg"] == pytest.approx(0.0)
