@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from crover_opt.gmm import GaussianMixture
 from crover_opt.guidance import plan_estimate
 from crover_opt.macro.guidance import first_transport
 from crover_opt.macro.planner import MacroPlanner
+from crover_opt.provenance import source_commit
 from crover_opt.reproduce.grid import FULL, Grid
 from crover_opt.reproduce.records import NEAR_OBSTACLE_M, near_obstacle_hits, plan_steps
 from crover_opt.scenario import load_scenario
@@ -68,8 +68,8 @@ def solve_state(planners, step, obstacles, spacing) -> dict:
         tag = "005" if a == 0.05 else "03"
         row[f"near_{tag}"] = float(near_obstacle_hits(planned, obstacles, rng).mean())
         row[f"binding_{tag}"] = int(result.binding_rows)
-        plans[a] = planned.to_dict()
-        terms[a] = plan_terms(plans[a], obstacles, spacing, MIN_WEIGHT)
+        plans[a] = planned
+        terms[a] = plan_terms(planned, obstacles, spacing, MIN_WEIGHT)
         row[f"components_{tag}"] = len(terms[a]["components"])
         row[f"d_{tag}"], row[f"sigma_n_{tag}"] = terms[a]["d"], terms[a]["sigma_n"]
     extra, shared = component_split(terms[0.05], terms[0.3])
@@ -156,7 +156,7 @@ def main(argv=None) -> None:
     ap.add_argument("--json", type=Path)
     ap.add_argument("--markdown", type=Path, help="write the summary here")
     args = ap.parse_args(argv)
-    out, text = [], []
+    out, text, made_at = [], [], set()
     for robots in args.robots:
         scenario = {a: load_scenario("scenario2", robots=robots, alpha=a) for a in (0.05, 0.3)}
         obstacles = scenario[0.05].convex_obstacles
@@ -167,6 +167,7 @@ def main(argv=None) -> None:
         for run in runs:
             metrics = json.loads((run / "metrics.json").read_text())
             assert metrics["alpha"] == 0.05, run
+            made_at.add(metrics.get("git_commit", "?")[:7])
             for step in plan_steps(run):
                 if not step.get("binding_cvar_rows"):
                     continue
@@ -184,16 +185,13 @@ def main(argv=None) -> None:
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))
     if args.markdown:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, check=False).stdout.strip() or "unknown"
-        runs_code = sorted({json.loads((r / "metrics.json").read_text()).get("git_commit", "?")[:7]
-                            for n in args.robots for r in alpha_runs(n)})
+        commit = (source_commit() or "unknown")[:8]
         command = " ".join(["scripts/alpha_counterfactual.py", *sys.argv[1:]])
         head = ("### Alpha 0.05 against 0.3 from the same state, where (9i) binds\n\n"
                 f"Made by `.venv/bin/python {command}` "
                 f"at commit {commit}, from the committed records of scenario2's alpha-0.05 "
                 "C-ROVER runs (the reproduction's three seeds and the seed studies of this "
-                f"folder, made at {', '.join(runs_code)}). Every macro step at which a CVaR "
+                f"folder, made at {', '.join(sorted(made_at))}). Every macro step at which a CVaR "
                 "row bound in the run is solved again from its recorded state, cold, at both "
                 f"alphas; the planned next mixtures' mass within {NEAR_OBSTACLE_M:g} m of an "
                 "obstacle is estimated from 4000 draws each (the same generator seed for "

@@ -27,12 +27,12 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from crover_opt.provenance import source_commit
 from crover_opt.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # scripts/ as a package
@@ -109,8 +109,7 @@ QUANTITIES = [("components_before", "planned components before (9i) first binds"
 
 
 def markdown(rows: list[dict], command: str, reach: float) -> str:
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True, check=False).stdout.strip() or "unknown"
+    commit = (source_commit() or "unknown")[:8]
     lines = [f"Made by `{command}` at commit {commit}: {len(rows)} seeds, paired; "
              f"difference = alpha {SMALL_ALPHA} minus {LARGE_ALPHA}; reach {reach:g} m.", "",
              f"| quantity | alpha {SMALL_ALPHA} (mean) | alpha {LARGE_ALPHA} | mean difference "

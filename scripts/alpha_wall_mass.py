@@ -26,12 +26,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from crover_opt.gmm import GaussianMixture
+from crover_opt.provenance import source_commit
+from crover_opt.reproduce.seeds import paired
 from crover_opt.risk import gaussian_cvar, gmm_cvar, risk_components
 from crover_opt.scenario import load_scenario
 
@@ -42,35 +44,39 @@ SMALL_ALPHA, LARGE_ALPHA = "0.05", "0.3"
 RISK_ALPHA = 0.05
 
 
-def component_risk(means, covariances, pieces) -> tuple[np.ndarray, np.ndarray]:
-    """For each component: ``d``, the signed distance of its mean to the nearest convex
-    piece, and ``sigma_n``, its standard deviation along that piece's normal."""
-    risk_means, risk_stds = risk_components(means, covariances, pieces)
+def _nearest(risk_means: np.ndarray, risk_stds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``d`` and ``sigma_n`` of every component against its nearest piece, from
+    :func:`~crover_opt.risk.risk_components`'s ``(N_o, K)`` rows."""
     nearest = np.argmax(risk_means, axis=0)          # largest -sd: the nearest piece
     k = np.arange(risk_means.shape[1])
     return -risk_means[nearest, k], risk_stds[nearest, k]
 
 
-def piece_cvars(weights, means, covariances, pieces, alpha: float) -> np.ndarray:
-    """CVaR_alpha of -sd(X, O_l) for every piece l: (9i)'s left-hand sides."""
-    risk_means, risk_stds = risk_components(means, covariances, pieces)
-    return np.array([gmm_cvar(weights, risk_means[l], risk_stds[l], alpha)
-                     for l in range(risk_means.shape[0])])
+def component_risk(means, covariances, pieces) -> tuple[np.ndarray, np.ndarray]:
+    """For each component: ``d``, the signed distance of its mean to the nearest convex
+    piece, and ``sigma_n``, its standard deviation along that piece's normal."""
+    return _nearest(*risk_components(means, covariances, pieces))
 
 
-def plan_terms(planned: dict, pieces, spacing: float, min_weight: float) -> dict:
+def piece_cvars(weights, risk_means: np.ndarray, risk_stds: np.ndarray,
+                alpha: float) -> np.ndarray:
+    """CVaR_alpha of -sd(X, O_l) for every piece l, (9i)'s left-hand sides, from
+    :func:`~crover_opt.risk.risk_components`'s rows of the mixture's components."""
+    return np.array([gmm_cvar(weights, m, s, alpha)
+                     for m, s in zip(risk_means, risk_stds, strict=True)])
+
+
+def plan_terms(planned: GaussianMixture, pieces, spacing: float, min_weight: float) -> dict:
     """The per-plan quantities of the module's docstring, and its components by mean."""
-    w = np.asarray(planned["weights"], dtype=float)
-    mu = np.asarray(planned["means"], dtype=float).reshape(-1, 2)
-    cov = np.asarray(planned["covariances"], dtype=float).reshape(-1, 2, 2)
-    keep = w > min_weight
-    w, mu, cov = w[keep], mu[keep], cov[keep]
-    d, sigma = component_risk(mu, cov, pieces)
+    keep = planned.weights > min_weight
+    w, mu, cov = planned.weights[keep], planned.means[keep], planned.covariances[keep]
+    risk_means, risk_stds = risk_components(mu, cov, pieces)
+    d, sigma = _nearest(risk_means, risk_stds)
     share = w / w.sum()
-    cvars = piece_cvars(share, mu, cov, pieces, RISK_ALPHA)
+    cvars = piece_cvars(share, risk_means, risk_stds, RISK_ALPHA)
     riskiest = int(np.argmax(cvars))
     # each component's distance to the piece whose row is nearest to binding
-    d_riskiest = -risk_components(mu, cov, [pieces[riskiest]])[0][0]
+    d_riskiest = -risk_means[riskiest]
     return {"d": float(share @ d), "sigma_n": float(share @ sigma),
             "near_mass": float(share[d <= spacing].sum()),
             "cvar": float(cvars[riskiest]), "riskiest_piece": riskiest,
@@ -82,16 +88,16 @@ def plan_terms(planned: dict, pieces, spacing: float, min_weight: float) -> dict
 
 def component_split(small: dict, large: dict) -> tuple[list, list]:
     """``(d, sigma_n, d to small's riskiest piece, 1 if another piece is nearer)`` of the
-    components of plan ``small``
-    (``plan_terms``) that plan ``large`` does not use, and of those both use (matched by
-    mean: one GC grid)."""
+    components of plan ``small`` (:func:`plan_terms`) that plan ``large`` does not use, and
+    of those both use (matched by mean: one GC grid)."""
     a, b = small["components"], large["components"]
     return [v for m, v in a.items() if m not in b], [v for m, v in a.items() if m in b]
 
 
-def weight_shift(small: dict, large: dict, pieces, alpha: float = RISK_ALPHA) -> dict:
+def weight_shift(small: GaussianMixture, large: GaussianMixture, pieces,
+                 alpha: float = RISK_ALPHA) -> dict:
     """Where plan ``small`` puts weight that plan ``large`` does not, and where it takes it
-    from (two planned mixtures of one state, dicts of weights, means and covariances).
+    from (two planned mixtures of one state).
 
     The risk is measured against the piece whose CVaR_alpha row ``large`` comes nearest
     to violating (its riskiest piece at ``alpha``): the row ``small`` must hold.  Returns
@@ -99,23 +105,26 @@ def weight_shift(small: dict, large: dict, pieces, alpha: float = RISK_ALPHA) ->
     matched by mean) and, weighted by the weight gained and by the weight lost, the GCs'
     mean distance to that piece, their standard deviation along its normal, and their own
     CVaR_alpha against it (eq. 7)."""
-    def table(plan):
-        w = np.asarray(plan["weights"], dtype=float)
-        mu = np.asarray(plan["means"], dtype=float).reshape(-1, 2)
-        cov = np.asarray(plan["covariances"], dtype=float).reshape(-1, 2, 2)
-        return {tuple(np.round(m, 6)): (ww, m, c)
-                for ww, m, c in zip(w / w.sum(), mu, cov, strict=True)}
-    a, b = table(small), table(large)
-    keys = sorted(set(a) | set(b))
-    entry = {k: (a.get(k) or b[k]) for k in keys}
-    mu = np.array([entry[k][1] for k in keys])
-    cov = np.array([entry[k][2] for k in keys])
-    w_small = np.array([a[k][0] if k in a else 0.0 for k in keys])
-    w_large = np.array([b[k][0] if k in b else 0.0 for k in keys])
-    piece = int(np.argmax(piece_cvars(w_large, mu, cov, pieces, alpha)))
-    risk_mean, risk_std = (v[0] for v in risk_components(mu, cov, [pieces[piece]]))
+    column: dict[tuple, int] = {}       # a GC's mean -> its column in the two plans' union
+    mu, cov = [], []
+    for plan in (small, large):
+        for m, c in zip(plan.means, plan.covariances, strict=True):
+            key = tuple(np.round(m, 6))
+            if key not in column:
+                column[key] = len(mu)
+                mu.append(m)
+                cov.append(c)
+    mu, cov = np.array(mu), np.array(cov)
+    weights = {}
+    for name, plan in (("small", small), ("large", large)):
+        weights[name] = np.zeros(len(mu))
+        cols = [column[tuple(np.round(m, 6))] for m in plan.means]
+        weights[name][cols] = plan.weights / plan.weights.sum()
+    risk_means, risk_stds = risk_components(mu, cov, pieces)
+    piece = int(np.argmax(piece_cvars(weights["large"], risk_means, risk_stds, alpha)))
+    risk_mean, risk_std = risk_means[piece], risk_stds[piece]
     own = gaussian_cvar(risk_mean, risk_std, alpha)
-    delta = w_small - w_large
+    delta = weights["small"] - weights["large"]
     gain, loss = np.clip(delta, 0, None), np.clip(-delta, 0, None)
     out = {"moved": float(gain.sum()), "piece": piece}
     for name, v in (("gain", gain), ("loss", loss)):
@@ -137,7 +146,8 @@ def compare_seed(plans: dict[str, list[dict]], pieces, spacing: float,
     acc: dict[str, list[float]] = {}
     extra, shared, extra_n = [], [], []
     for k in steps:
-        terms = {a: plan_terms(by_step[a][k]["planned"], pieces, spacing, min_weight)
+        terms = {a: plan_terms(GaussianMixture.from_dict(by_step[a][k]["planned"]), pieces,
+                               spacing, min_weight)
                  for a in (SMALL_ALPHA, LARGE_ALPHA)}
         for a, t in terms.items():
             for key in ("d", "sigma_n", "near_mass", "cvar", "own_cvar_max"):
@@ -180,17 +190,16 @@ SPLIT = [("d", "distance of the mean to the nearest obstacle (m)"),
 
 
 def _mean_ci(x: np.ndarray) -> str:
-    from scipy import stats
+    """The finite entries' mean with its 95 % t interval (:func:`paired`)."""
     x = x[np.isfinite(x)]
     if len(x) < 2:
         return f"{x.mean():+.3f}" if len(x) else "-"
-    half = stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x))
-    return f"{x.mean():+.3f} [{x.mean() - half:+.3f}, {x.mean() + half:+.3f}]"
+    p = paired(x)
+    return f"{p['mean']:+.3f} [{p['lo']:+.3f}, {p['hi']:+.3f}]"
 
 
 def markdown(rows: list[dict], command: str) -> str:
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True, check=False).stdout.strip() or "unknown"
+    commit = (source_commit() or "unknown")[:8]
     col = lambda key: np.array([r[key] for r in rows], dtype=float)   # noqa: E731
     steps = int(sum(r["steps"] for r in rows))
     lines = [f"Made by `{command}` at commit {commit}: {len(rows)} seeds whose alpha-0.05 run "

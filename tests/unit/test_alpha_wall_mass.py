@@ -7,6 +7,7 @@ import pytest
 from scipy import stats
 
 from crover_opt.geometry import Polygon
+from crover_opt.gmm import GaussianMixture
 from scripts.alpha_wall_mass import (
     compare_seed,
     component_risk,
@@ -49,15 +50,20 @@ def test_component_risk_against_a_dense_boundary():
 
 
 def _plan(weights, means, stds):
+    """A plan.json mixture record; :func:`_mixture` the mixture itself."""
     return {"weights": list(weights), "means": [list(m) for m in means],
             "covariances": [(s ** 2 * np.eye(2)).tolist() for s in stds]}
+
+
+def _mixture(weights, means, stds):
+    return GaussianMixture.from_dict(_plan(weights, means, stds))
 
 
 def test_weight_shift_by_hand():
     # right of SQUARE (x = 2): A 2 m away, B 10 m, C 6 m; isotropic, so sigma_n = std
     a, b, c = [4.0, 1.0], [12.0, 1.0], [8.0, 1.0]
-    large = _plan([0.6, 0.4], [a, b], [1.0, 2.0])
-    small = _plan([0.5, 0.4, 0.1], [a, b, c], [1.0, 2.0, 1.5])
+    large = _mixture([0.6, 0.4], [a, b], [1.0, 2.0])
+    small = _mixture([0.5, 0.4, 0.1], [a, b, c], [1.0, 2.0, 1.5])
     got = weight_shift(small, large, [SQUARE, FAR_SQUARE])
     assert got["piece"] == 0
     assert got["moved"] == pytest.approx(0.1)
@@ -74,8 +80,8 @@ def test_weight_shift_by_hand():
 def test_weight_shift_measures_against_the_large_plans_riskiest_piece():
     # the large plan's mass sits 1 m from FAR_SQUARE (x = 30): that row is the riskiest
     near_far, open_ = [29.0, 1.0], [16.0, 1.0]
-    large = _plan([0.7, 0.3], [near_far, open_], [1.0, 1.0])
-    small = _plan([0.5, 0.5], [near_far, open_], [1.0, 1.0])
+    large = _mixture([0.7, 0.3], [near_far, open_], [1.0, 1.0])
+    small = _mixture([0.5, 0.5], [near_far, open_], [1.0, 1.0])
     got = weight_shift(small, large, [SQUARE, FAR_SQUARE])
     assert got["piece"] == 1
     assert got["gain_d"] == pytest.approx(14.0) and got["loss_d"] == pytest.approx(1.0)
@@ -83,9 +89,10 @@ def test_weight_shift_measures_against_the_large_plans_riskiest_piece():
 
 def test_plan_terms_and_component_split():
     a, b, c = [4.0, 1.0], [12.0, 1.0], [8.0, 1.0]
-    small = plan_terms(_plan([0.5, 0.4, 0.0999, 1e-4], [a, b, c, [40.0, 40.0]],
-                             [1.0, 2.0, 1.5, 1.0]), [SQUARE, FAR_SQUARE], 5.0, 1e-3)
-    large = plan_terms(_plan([0.6, 0.4], [a, b], [1.0, 2.0]), [SQUARE, FAR_SQUARE], 5.0, 1e-3)
+    small = plan_terms(_mixture([0.5, 0.4, 0.0999, 1e-4], [a, b, c, [40.0, 40.0]],
+                                [1.0, 2.0, 1.5, 1.0]), [SQUARE, FAR_SQUARE], 5.0, 1e-3)
+    large = plan_terms(_mixture([0.6, 0.4], [a, b], [1.0, 2.0]), [SQUARE, FAR_SQUARE], 5.0,
+                       1e-3)
     assert len(small["components"]) == 3              # the 1e-4 weight does not count
     share = np.array([0.5, 0.4, 0.0999]) / 0.9999
     assert small["d"] == pytest.approx(share @ [2.0, 10.0, 6.0])
