@@ -27,26 +27,30 @@ from crover_opt.scenario import load_scenario
 from crover_opt.sim.metrics import first_arrival, inside_target
 
 
+def _leaving(inside: np.ndarray, after_row: int) -> np.ndarray:
+    """``(T + 1 - after_row, N)``: robot i is outside at that row (counted from
+    ``after_row``) after having been in the area at an earlier one, from ``after_row`` on."""
+    part = inside[after_row:]
+    return np.logical_or.accumulate(part, axis=0) & ~part
+
+
 def leavers(inside: np.ndarray, after_row: int = 0) -> np.ndarray:
     """Robots in the area at some row ``>= after_row`` and outside it at a later row;
     ``inside`` is ``(T + 1, N)`` (:func:`crover_opt.sim.metrics.inside_target`)."""
-    part = inside[after_row:]
-    entered = np.logical_or.accumulate(part, axis=0)
-    return np.nonzero((entered & ~part).any(axis=0))[0]
+    return np.nonzero(_leaving(inside, after_row).any(axis=0))[0]
 
 
 def analyse(positions, dt: float, target, reach: float, at, after: float) -> dict:
     inside = inside_target(positions, target, reach)
-    first = first_arrival(positions, target, reach, inside=inside) * dt
+    first_rows = first_arrival(positions, target, reach, inside=inside)
+    first = first_rows * dt
     ever = inside.any(axis=0)
-    left = leavers(inside, int(round(after / dt)))
-    exits = []
-    for i in left:
-        row = int(round(after / dt))
-        seen = np.logical_or.accumulate(inside[row:, i])
-        out = row + int(np.argmax(seen & ~inside[row:, i]))
-        exits.append(float(target.mahalanobis(positions[out, i][None]).min()))
-    sides = by_component(positions, inside, first / dt, target)
+    after_row = int(round(after / dt))
+    leaving = _leaving(inside, after_row)
+    left = np.nonzero(leaving.any(axis=0))[0]
+    out_rows = after_row + np.argmax(leaving[:, left], axis=0)     # each leaver's first exit
+    exits = target.mahalanobis(positions[out_rows, left]).min(axis=1)
+    sides = by_component(positions, inside, first_rows, target)
     return {"robots": int(positions.shape[1]), "rows": int(positions.shape[0]),
             "end_s": (positions.shape[0] - 1) * dt,
             "never_arrived": int((~ever).sum()),
@@ -56,7 +60,7 @@ def analyse(positions, dt: float, target, reach: float, at, after: float) -> dic
             "first_arrived_by": {float(t): int((ever & (first <= t)).sum()) for t in at},
             "inside_at_end": int(inside[-1].sum()),
             "left_after": float(after), "leavers": int(len(left)),
-            "leaving_mahalanobis_median": float(np.median(exits)) if exits else None,
+            "leaving_mahalanobis_median": float(np.median(exits)) if len(left) else None,
             **sides}
 
 
@@ -75,7 +79,7 @@ def by_component(positions, inside, first_rows, target, late_share: float = 0.1)
     was_in, out_next = inside[:-1], ~inside[1:]
     rows, robots = np.nonzero(was_in & out_next)
     exits = positions[rows + 1, robots]
-    first_rows = np.asarray(first_rows).astype(int)
+    first_rows = np.asarray(first_rows)
     ever = inside.any(axis=0)
     cut = np.quantile(first_rows[ever], 1 - late_share) if ever.any() else np.inf
     late = np.nonzero(ever & (first_rows >= cut))[0]
