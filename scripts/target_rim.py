@@ -11,6 +11,7 @@ minimum has robots outside the area.  Three measurements tell that part from the
     .venv/bin/python scripts/target_rim.py settle --robots 10000 [--iterations 300]
         [--no-repulsion] [--area]
     .venv/bin/python scripts/target_rim.py run RUN [--at 560 600 650 700]
+        [--exits-after 600] [--follow 650]
 
 * ``push``: robots sampled from the target mixture inside Mahalanobis 2.9 (the area as a
   swarm that has just filled it); per swarm size the mean outward move (metres) of one APF
@@ -24,7 +25,9 @@ minimum has robots outside the area.  Three measurements tell that part from the
   variant that is not the package's.
 * ``run``: a finished run's robots by Mahalanobis shell against the target mixture's own
   shares (Monte Carlo), and the robots outside at each ``--at`` time with their neighbour
-  counts within 1 m.
+  counts within 1 m; ``--exits-after T`` counts the exits from ``T`` on by region
+  (:data:`TARGET_REGIONS`), ``--follow T`` lists the robots outside at ``T`` with their
+  Mahalanobis distance every 10 s from 50 s before to 30 s after.
 
 The scenario is the run's own for ``run`` and ``--scenario`` (default scenario1) for the
 others; the APF settings are the run loop's (``macro.guidance.apf_config_for``).
@@ -62,8 +65,9 @@ def area_cross_terms(x: np.ndarray, gmm: GaussianMixture, h: float, reach: float
     Its probability of lying in the reach disc is taken on the tangent line,
     ``Phi((reach - rho) / s)`` with ``s^2`` that covariance along ``ybar``: exact for a
     half-plane, and for a disc of reach ``r`` off by the curvature, at most about
-    ``phi(0) s / r`` (0.013 at the bundled targets' ``h = 1 m``, ``sigma = 10 m``; tested
-    against the exact noncentral chi-square and against Monte Carlo).
+    ``phi(0) s / r`` (0.013 at the bundled targets' ``h = 1 m``, ``sigma = 10 m``, where
+    the exact error is at most 0.0065, at the rim; tested against the exact noncentral
+    chi-square and against Monte Carlo).
     ``reach = inf`` gives the package's (untruncated) cross term.
     """
     x = np.atleast_2d(np.asarray(x, dtype=float))
@@ -188,6 +192,33 @@ def mixture_shells(target: GaussianMixture, samples: int = 400_000, seed: int = 
                         .min(axis=1))
 
 
+def exits_after(maha: np.ndarray, positions: np.ndarray, reach: float, regions: dict,
+                after_row: int = 0) -> dict:
+    """Exits (a robot inside at row ``r``, outside at ``r + 1``, ``r >= after_row``) counted
+    by where the robot is at ``r + 1``: ``regions`` maps a name to ``(x0, x1, y0, y1)``
+    (first match wins; the rest is ``"elsewhere"``).  ``maha`` is ``(T + 1, N)``, each
+    robot's least Mahalanobis distance to the target's components."""
+    inside = maha <= reach
+    rows, robots = np.nonzero(inside[after_row:-1] & ~inside[after_row + 1:])
+    where = positions[after_row + 1 + rows, robots]
+    counts = dict.fromkeys([*regions, "elsewhere"], 0)
+    taken = np.zeros(len(where), dtype=bool)
+    for name, (x0, x1, y0, y1) in regions.items():
+        hit = ~taken & (where[:, 0] >= x0) & (where[:, 0] < x1) \
+            & (where[:, 1] >= y0) & (where[:, 1] < y1)
+        counts[name] = int(hit.sum())
+        taken |= hit
+    counts["elsewhere"] = int((~taken).sum())
+    return counts
+
+
+# Where scenario1's and scenario2's target area is left (x0, x1, y0, y1), metres: the left
+# rim of the components at (175, 40) and (175, 60), and the waist where the areas of
+# (175, 120) and (175, 60) touch at (175, 90).
+TARGET_REGIONS = {"left rim (x 140-150)": (140.0, 150.0, -np.inf, np.inf),
+                  "waist (x 160-190, y 85-95)": (160.0, 190.0, 85.0, 95.0)}
+
+
 def _table(header, rows):
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
@@ -210,6 +241,11 @@ def main() -> None:
     r = sub.add_parser("run")
     r.add_argument("run", type=Path)
     r.add_argument("--at", type=float, nargs="+", default=[560.0, 600.0, 650.0, 700.0])
+    r.add_argument("--exits-after", type=float, default=None,
+                   help="count the exits from this time on by region (TARGET_REGIONS)")
+    r.add_argument("--follow", type=float, default=None,
+                   help="the robots outside at this time: their Mahalanobis distance from "
+                        "50 s before to 30 s after, every 10 s")
     args = ap.parse_args()
     if args.what == "push":
         sc = load_scenario(args.scenario)
@@ -250,7 +286,25 @@ def main() -> None:
         print(_table(["Mahalanobis shell (%)"] + names, rows))
         print()
         print(_table(["t (s)", "robots outside", "median neighbours within 1 m"], outside))
-
+        reach = sc.swarm.reach_mahalanobis
+        if args.exits_after is not None:
+            first = int(round(args.exits_after / dt))
+            maha = np.stack([target.mahalanobis(q).min(axis=1) for q in positions[first:]])
+            counts = exits_after(maha, positions[first:], reach, TARGET_REGIONS)
+            print()
+            print(f"exits from {first * dt:g} s on: "
+                  + ", ".join(f"{k} {v}" for k, v in counts.items()))
+        if args.follow is not None:
+            at = int(round(args.follow / dt))
+            step = int(round(10.0 / dt))
+            rows = [at + k * step for k in range(-5, 4) if 0 <= at + k * step < len(positions)]
+            maha = {k: target.mahalanobis(positions[k]).min(axis=1) for k in rows}
+            who = np.nonzero(maha[at] > reach)[0]
+            print()
+            print(_table(["robot", f"position at {at * dt:g} s (m)"]
+                         + [f"{k * dt:g} s" for k in rows],
+                         [[i, np.round(positions[at, i], 1).tolist()]
+                          + [f"{maha[k][i]:.2f}" for k in rows] for i in who]))
 
 if __name__ == "__main__":
     main()

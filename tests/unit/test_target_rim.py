@@ -7,7 +7,13 @@ import pytest
 from scipy.stats import multivariate_normal, ncx2
 
 from crover_opt.gmm import GaussianMixture
-from scripts.target_rim import SHELLS, area_cross_terms, mixture_shells
+from scripts.target_rim import (
+    SHELLS,
+    TARGET_REGIONS,
+    area_cross_terms,
+    exits_after,
+    mixture_shells,
+)
 
 H = 1.0
 ISOTROPIC = GaussianMixture(np.array([0.4, 0.6]), np.array([[0.0, 0.0], [0.0, 60.0]]),
@@ -108,3 +114,21 @@ def test_mixture_shells_of_one_component_are_the_closed_form():
     want = (tail[:-1] - tail[1:]) * 100
     se = np.sqrt(want / 100 * (1 - want / 100) / samples) * 100
     assert np.all(np.abs(got - want) <= 4 * se + 1e-12)
+
+
+def test_exits_are_counted_where_the_robot_is_after_leaving():
+    # 3 robots over 5 rows: robot 0 leaves at row 1 -> 2 (at x = 145), robot 1 leaves at
+    # rows 0 -> 1 (waist) and again 3 -> 4 (elsewhere), robot 2 never leaves
+    maha = np.array([[1.0, 2.0, 1.0], [2.0, 3.5, 1.0], [3.2, 2.0, 1.0], [3.3, 2.0, 1.0],
+                     [2.0, 3.1, 1.0]])
+    positions = np.zeros((5, 3, 2))
+    positions[2, 0] = [145.0, 40.0]
+    positions[1, 1] = [170.0, 90.0]
+    positions[4, 1] = [100.0, 10.0]
+    got = exits_after(maha, positions, 3.0, TARGET_REGIONS)
+    assert list(got.values()) == [1, 1, 1]
+    assert list(exits_after(maha, positions, 3.0, TARGET_REGIONS, after_row=1).values()) \
+        == [1, 0, 1]
+    # the first region that holds the point takes it
+    both = {"a": (0.0, 200.0, 0.0, 200.0), "b": (140.0, 150.0, 0.0, 100.0)}
+    assert exits_after(maha, positions, 3.0, both) == {"a": 3, "b": 0, "elsewhere": 0}
