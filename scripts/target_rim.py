@@ -122,10 +122,7 @@ def start_inside(target: GaussianMixture, n: int, seed: int, reach: float = 2.9)
     rng = np.random.default_rng(seed)
     out = np.zeros((0, 2))
     while len(out) < n:
-        k = rng.choice(target.n_components, size=4 * n, p=target.weights)
-        draw = target.means[k] + np.einsum(
-            "nij,nj->ni", np.linalg.cholesky(target.covariances)[k],
-            rng.standard_normal((4 * n, 2)))
+        draw = target.sample(4 * n, seed=rng)
         out = np.vstack([out, draw[target.mahalanobis(draw).min(axis=1) <= reach]])
     return out[:n]
 
@@ -142,10 +139,10 @@ def rim_push(target, h, n, seeds, band=(2.6, 2.9)):
         g = apf.attractive_gradient(x, target, h)
         g_cross = -2 * area_cross_terms(x, target, h, np.inf)[1]
         maha = target.mahalanobis(x)
-        near = maha.argmin(axis=1)
-        u = x - target.means[near]
+        nearest = maha.min(axis=1)
+        u = x - target.means[maha.argmin(axis=1)]
         u /= np.linalg.norm(u, axis=1, keepdims=True)
-        rim = (maha.min(axis=1) > band[0]) & (maha.min(axis=1) < band[1])
+        rim = (nearest > band[0]) & (nearest < band[1])
         total += list(-psi * np.einsum("ni,ni->n", g[rim], u[rim]))
         cross += list(-psi * np.einsum("ni,ni->n", g_cross[rim], u[rim]))
     total, cross = np.array(total), np.array(cross)
